@@ -1,0 +1,257 @@
+"""Target probability densities and their Fourier coefficients ``mu_k`` (eq. 5, 33).
+
+A density is any object with ``evaluate(points) -> values`` returning non-negative, unnormalised
+values at points of shape ``(P, n)``. :func:`mu_coefficients` samples it on a cell-centred grid,
+normalises it to a probability density and takes a DCT-II, which is exactly the midpoint rule for
+the integral of eq. 5.
+
+Densities compose: ``a * b`` is a :class:`Product`, ``a + b`` a :class:`Sum`.
+This module is pure: image files are read by :mod:`ergocover.io` and passed in as arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.fft
+from numpy.typing import ArrayLike, NDArray
+
+from ergocover.basis import FourierBasis
+from ergocover.domain import Domain
+from ergocover.errors import DensityError
+
+FloatArray = NDArray[np.float64]
+
+
+class Density:
+    """Base class of target densities (unnormalised, non-negative)."""
+
+    def evaluate(self, points: FloatArray) -> FloatArray:
+        """Values at ``points`` of shape ``(P, n)``; returns shape ``(P,)``."""
+        raise NotImplementedError
+
+    def __mul__(self, other: Density) -> Density:
+        return Product((self, other))
+
+    def __add__(self, other: Density) -> Density:
+        return Sum((self, other))
+
+
+@dataclass(frozen=True)
+class Uniform(Density):
+    """The constant density (normalised to ``1 / vol``)."""
+
+    def evaluate(self, points: FloatArray) -> FloatArray:
+        return np.ones(np.asarray(points).shape[0])
+
+
+@dataclass(frozen=True)
+class Boxes(Density):
+    """Axis-aligned boxes with a relative weight (the grey region of figure 9).
+
+    The value is ``weight`` inside any of the boxes and ``1`` elsewhere; ``weight = 0`` makes the
+    boxes regions the agents may cross but should not dwell in.
+    """
+
+    lower: tuple[tuple[float, ...], ...]
+    upper: tuple[tuple[float, ...], ...]
+    weight: float = 0.0
+
+    def __post_init__(self) -> None:
+        if len(self.lower) != len(self.upper):
+            raise DensityError("boxes: 'lower' and 'upper' must list the same number of corners")
+        if not np.isfinite(self.weight) or self.weight < 0:
+            raise DensityError(f"boxes: weight must be finite and >= 0, got {self.weight}")
+        for lo, hi in zip(self.lower, self.upper):
+            if len(lo) != len(hi) or any(a >= b for a, b in zip(lo, hi)):
+                raise DensityError(f"boxes: need lower < upper on every axis, got {lo} and {hi}")
+
+    def evaluate(self, points: FloatArray) -> FloatArray:
+        x = np.asarray(points, dtype=float)
+        inside = np.zeros(x.shape[0], dtype=bool)
+        for lo, hi in zip(self.lower, self.upper):
+            inside |= np.all((x >= np.asarray(lo)) & (x <= np.asarray(hi)), axis=1)
+        return np.where(inside, self.weight, 1.0)
+
+
+@dataclass(frozen=True)
+class GaussianMixture(Density):
+    """A weighted sum of Gaussians ``sum_i w_i N(x; m_i, Sigma_i)``."""
+
+    means: FloatArray
+    covariances: FloatArray
+    weights: FloatArray
+
+    def __post_init__(self) -> None:
+        means = np.atleast_2d(np.asarray(self.means, dtype=float))
+        covs = np.asarray(self.covariances, dtype=float)
+        if covs.ndim == 2:
+            covs = covs[None]
+        weights = np.asarray(self.weights, dtype=float).ravel()
+        k, n = means.shape
+        if covs.shape != (k, n, n) or weights.shape != (k,):
+            raise DensityError(
+                f"gaussian mixture: {k} means of dimension {n} need covariances of shape "
+                f"({k}, {n}, {n}) and {k} weights; got {covs.shape} and {weights.shape}"
+            )
+        if np.any(weights < 0) or not np.any(weights > 0):
+            raise DensityError("gaussian mixture: weights must be >= 0 and not all zero")
+        for i, c in enumerate(covs):
+            if not np.allclose(c, c.T):
+                raise DensityError(f"gaussian mixture: covariance {i} is not symmetric")
+            if np.linalg.eigvalsh(c).min() <= 0:
+                raise DensityError(
+                    f"gaussian mixture: covariance {i} is not positive definite "
+                    f"(eigenvalues {np.linalg.eigvalsh(c).round(6).tolist()})"
+                )
+        object.__setattr__(self, "means", means)
+        object.__setattr__(self, "covariances", covs)
+        object.__setattr__(self, "weights", weights)
+
+    def evaluate(self, points: FloatArray) -> FloatArray:
+        x = np.asarray(points, dtype=float)
+        out = np.zeros(x.shape[0])
+        n = x.shape[1]
+        for m, c, w in zip(self.means, self.covariances, self.weights):
+            inv = np.linalg.inv(c)
+            d = x - m
+            q = np.einsum("pi,ij,pj->p", d, inv, d)
+            out += w * np.exp(-0.5 * q) / np.sqrt((2 * np.pi) ** n * np.linalg.det(c))
+        return out
+
+
+@dataclass(frozen=True)
+class GridDensity(Density):
+    """Values on a regular grid of cells stretched over the domain (arrays, images).
+
+    ``values[i0, i1, ...]`` is the density on the cell whose index along axis ``a`` is ``i_a``
+    (axis 0 is ``x``). Evaluation is piecewise constant per cell.
+    """
+
+    values: FloatArray
+    domain: Domain
+
+    def __post_init__(self) -> None:
+        v = np.asarray(self.values, dtype=float)
+        if v.ndim != self.domain.ndim:
+            raise DensityError(
+                f"grid density: array has {v.ndim} dimensions, the domain has {self.domain.ndim}"
+            )
+        if not np.all(np.isfinite(v)):
+            raise DensityError("grid density: the array contains NaN or inf")
+        if np.any(v < 0):
+            raise DensityError(
+                f"grid density: values must be >= 0, found a minimum of {v.min():g}"
+            )
+        object.__setattr__(self, "values", v)
+
+    def evaluate(self, points: FloatArray) -> FloatArray:
+        x = np.asarray(points, dtype=float)
+        shape = np.asarray(self.values.shape)
+        idx = np.floor(x / self.domain.upper * shape).astype(int)
+        idx = np.clip(idx, 0, shape - 1)
+        return np.asarray(self.values[tuple(idx.T)])
+
+
+@dataclass(frozen=True)
+class Product(Density):
+    """Pointwise product of densities."""
+
+    factors: tuple[Density, ...]
+
+    def evaluate(self, points: FloatArray) -> FloatArray:
+        out = np.ones(np.asarray(points).shape[0])
+        for f in self.factors:
+            out = out * f.evaluate(points)
+        return out
+
+
+@dataclass(frozen=True)
+class Sum(Density):
+    """Weighted pointwise sum of densities (weights default to 1)."""
+
+    terms: tuple[Density, ...]
+    weights: tuple[float, ...] = field(default=())
+
+    def evaluate(self, points: FloatArray) -> FloatArray:
+        weights = self.weights or (1.0,) * len(self.terms)
+        out = np.zeros(np.asarray(points).shape[0])
+        for w, term in zip(weights, self.terms):
+            out = out + w * term.evaluate(points)
+        return out
+
+
+@dataclass(frozen=True)
+class ObstacleMask(Density):
+    """``inner`` set to zero inside balls (eq. 33 when ``inner`` is uniform)."""
+
+    inner: Density
+    centers: FloatArray
+    radii: FloatArray
+
+    def evaluate(self, points: FloatArray) -> FloatArray:
+        x = np.asarray(points, dtype=float)
+        c = np.atleast_2d(np.asarray(self.centers, dtype=float))
+        r = np.asarray(self.radii, dtype=float).ravel()
+        vals = self.inner.evaluate(x)
+        if r.size == 0:
+            return vals
+        d2 = ((x[:, None, :] - c[None, :, :]) ** 2).sum(axis=-1)
+        inside = np.any(d2 < r[None, :] ** 2, axis=1)
+        return np.where(inside, 0.0, vals)
+
+
+def sample_grid(density: Density, domain: Domain, resolution: Sequence[int]) -> FloatArray:
+    """The density at the cell centres of a ``resolution`` grid, shape ``tuple(resolution)``."""
+    axes = domain.cell_centres(tuple(resolution))
+    mesh = np.meshgrid(*axes, indexing="ij")
+    pts = np.stack([g.ravel() for g in mesh], axis=1)
+    vals = np.asarray(density.evaluate(pts), dtype=float).reshape(tuple(resolution))
+    return vals
+
+
+def mu_from_grid(values: ArrayLike, basis: FourierBasis) -> FloatArray:
+    """``mu_k`` (eq. 5) of cell-centred grid values through a DCT-II (midpoint rule).
+
+    The values are normalised to a probability density on the domain first.
+
+    Raises
+    ------
+    DensityError
+        If any value is negative or not finite, or all values are zero.
+    """
+    v = np.asarray(values, dtype=float)
+    if v.ndim != basis.ndim:
+        raise DensityError(f"density grid has {v.ndim} axes, the domain has {basis.ndim}")
+    if any(g < basis.modes for g in v.shape):
+        raise DensityError(
+            f"density grid {v.shape} is coarser than the {basis.modes} modes per axis; "
+            "use a resolution of at least the number of modes"
+        )
+    if not np.all(np.isfinite(v)):
+        raise DensityError("the density has NaN or inf values")
+    if np.any(v < 0):
+        raise DensityError(f"the density has negative values (minimum {v.min():g})")
+    cell = basis.domain.volume / v.size
+    mass = v.sum() * cell
+    if not mass > 0:
+        raise DensityError(
+            "the density is zero everywhere on the free space; give it positive weight somewhere "
+            "outside the obstacles"
+        )
+    p = v / mass
+    coeffs = scipy.fft.dctn(p, type=2)[tuple(slice(0, basis.modes) for _ in range(basis.ndim))]
+    norm = basis.axis_norm[0]
+    for i in range(1, basis.ndim):
+        norm = np.multiply.outer(norm, basis.axis_norm[i])
+    return np.asarray(coeffs * norm * (cell / 2.0**basis.ndim))
+
+
+def mu_coefficients(
+    density: Density, basis: FourierBasis, resolution: int | Sequence[int] = 200
+) -> FloatArray:
+    """``mu_k`` (eq. 5) of a density, sampled on a cell-centred grid of ``resolution``."""
+    res = (resolution,) * basis.ndim if isinstance(resolution, int) else tuple(resolution)
+    return mu_from_grid(sample_grid(density, basis.domain, res), basis)

@@ -1,0 +1,68 @@
+"""Agent dynamics, separate from the controllers that drive them.
+
+A dynamics model advances a state by one explicit Euler step of length ``dt``. Its ``order`` must
+match the controller's: a first-order controller returns velocities, a second-order one returns
+accelerations. :func:`check_pair` turns a mismatch into a clear error.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ergocover.errors import ConfigurationError
+
+FloatArray = NDArray[np.float64]
+
+
+class Dynamics(Protocol):
+    """What the engine needs of a dynamics model."""
+
+    order: ClassVar[int]
+    name: ClassVar[str]
+
+
+class HasOrder(Protocol):
+    """Anything with a dynamical order (controllers)."""
+
+    order: ClassVar[int]
+
+
+@dataclass(frozen=True)
+class SingleIntegrator:
+    """First-order agents ``x' = u`` (eq. 7)."""
+
+    order: ClassVar[int] = 1
+    name: ClassVar[str] = "first-order"
+
+    def step(self, positions: FloatArray, controls: FloatArray, dt: float) -> FloatArray:
+        """Explicit Euler: ``x + u dt``."""
+        return positions + controls * dt
+
+
+@dataclass(frozen=True)
+class DoubleIntegrator:
+    """Second-order agents ``x'' = u`` (eq. 19-20)."""
+
+    order: ClassVar[int] = 2
+    name: ClassVar[str] = "second-order"
+
+    def step(
+        self, positions: FloatArray, velocities: FloatArray, controls: FloatArray, dt: float
+    ) -> tuple[FloatArray, FloatArray]:
+        """Explicit Euler in the authors' order: ``x + v dt``, then ``v + u dt``."""
+        return positions + velocities * dt, velocities + controls * dt
+
+
+def check_pair(controller: HasOrder, dynamics: HasOrder) -> None:
+    """Raise :class:`ConfigurationError` unless the two have the same order."""
+    if controller.order != dynamics.order:
+        kinds = {1: "first-order (velocity)", 2: "second-order (acceleration)"}
+        raise ConfigurationError(
+            f"a {kinds.get(controller.order, controller.order)} controller "
+            f"({type(controller).__name__}) cannot drive {kinds.get(dynamics.order, dynamics.order)} "
+            f"dynamics ({type(dynamics).__name__}); use a controller of order {dynamics.order}"
+        )

@@ -1,0 +1,28 @@
+"""Exception types raised by ergocover.
+
+Every error a user can cause by their input is an :class:`ErgocoverError`. The CLI prints its
+message (which says what is wrong, where, and how to fix it) and exits with code 2, never a
+traceback.
+"""
+
+from __future__ import annotations
+
+
+class ErgocoverError(Exception):
+    """Base class for all errors caused by user input or configuration."""
+
+
+class ScenarioError(ErgocoverError):
+    """A scenario file or dictionary is invalid (syntax, schema, geometry or safety)."""
+
+
+class DensityError(ErgocoverError):
+    """A target density cannot be built (zero on the free space, negative, unreadable)."""
+
+
+class ConfigurationError(ErgocoverError):
+    """Objects were combined in a way that cannot work (e.g. controller/dynamics mismatch)."""
+
+
+class OutputError(ErgocoverError):
+    """Results cannot be written (directory not writable, result exists without --force)."""

@@ -1,0 +1,122 @@
+"""The spectral ergodic metric of Mathew & Mezić (2011), eq. 2-4 and 8.
+
+Definition used throughout ergocover
+------------------------------------
+The time-averaged statistics are normalised by the total *agent-time*
+``A(t) = int_0^t N(tau) dtau``:
+
+.. math:: c_k(t) = \\frac{1}{A(t)} \\sum_j \\int_0^t f_k(\\gamma_j(\\tau))\\, [j \\text{ active}]\\, d\\tau,
+
+which is eq. 4 (``A = N t``) when the number of agents is constant and stays a probability
+average when agents fail or join. Integrals are left Riemann sums at the step ``dt``, in the
+authors' order: the sum is updated with the positions at ``t_i`` and the metric is then reported
+at ``t_{i+1} = t_i + dt``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ergocover.basis import FourierBasis
+
+FloatArray = NDArray[np.float64]
+
+
+class ErgodicMetric:
+    """Running sums of the ergodic metric (eq. 2, 4, 8).
+
+    Parameters
+    ----------
+    basis
+        The Fourier basis.
+    mu
+        Target coefficients ``mu_k`` (eq. 5), shape ``basis.shape``.
+    """
+
+    def __init__(self, basis: FourierBasis, mu: ArrayLike) -> None:
+        mu_arr = np.array(mu, dtype=float)
+        if mu_arr.shape != basis.shape:
+            raise ValueError(f"mu has shape {mu_arr.shape}, expected {basis.shape}")
+        self.basis = basis
+        self.mu = mu_arr
+        self.mu.setflags(write=False)
+        self.trajectory_sum = np.zeros(basis.shape)
+        self.agent_time = 0.0
+        self.time = 0.0
+
+    def reset(self) -> None:
+        """Forget the trajectory: ``S_k = 0``, ``t = 0``."""
+        self.trajectory_sum[...] = 0.0
+        self.agent_time = 0.0
+        self.time = 0.0
+
+    def accumulate(self, sum_f: FloatArray, n_agents: int, dt: float) -> None:
+        """Add ``dt * sum_j f_k(x_j)`` for the ``n_agents`` active agents (one Euler step)."""
+        self.trajectory_sum += sum_f * dt
+        self.agent_time += n_agents * dt
+        self.time += dt
+
+    def S(self) -> FloatArray:
+        """``S_k = A(t) (c_k - mu_k)`` (eq. 8 with ``A = N t``)."""
+        return self.trajectory_sum - self.agent_time * self.mu
+
+    def weighted_S(self) -> FloatArray:
+        """``Lambda_k S_k``, the coefficients contracted with ``grad f_k`` in ``B_j`` (eq. 16)."""
+        return self.basis.lambdas * self.S()
+
+    def coefficients(self) -> FloatArray:
+        """``c_k(t)`` (eq. 4); NaN before any time has elapsed."""
+        if self.agent_time <= 0.0:
+            return np.full(self.basis.shape, np.nan)
+        return self.trajectory_sum / self.agent_time
+
+    def phi(self) -> float:
+        """``phi(t) = sum_k Lambda_k (c_k - mu_k)^2`` (eq. 2); NaN at ``t = 0``."""
+        if self.agent_time <= 0.0:
+            return float("nan")
+        s = self.trajectory_sum / self.agent_time - self.mu
+        return float(np.vdot(self.basis.lambdas, s * s))
+
+    def state(self) -> dict[str, object]:
+        """A copy of the internal state (for checkpoints)."""
+        return {
+            "trajectory_sum": self.trajectory_sum.copy(),
+            "agent_time": self.agent_time,
+            "time": self.time,
+        }
+
+    def load_state(self, state: dict[str, object]) -> None:
+        """Restore a state produced by :meth:`state`."""
+        self.trajectory_sum[...] = np.asarray(state["trajectory_sum"], dtype=float)
+        self.agent_time = float(state["agent_time"])  # type: ignore[arg-type]
+        self.time = float(state["time"])  # type: ignore[arg-type]
+
+
+def phi_from_trajectory(
+    basis: FourierBasis,
+    mu: ArrayLike,
+    positions: ArrayLike,
+    dt: float,
+    active: ArrayLike | None = None,
+) -> FloatArray:
+    """Recompute ``phi(t_1..t_S)`` directly from recorded positions (slow reference).
+
+    Parameters
+    ----------
+    positions
+        Shape ``(S+1, N, n)``; the last sample does not contribute to any integral.
+    active
+        Optional ``(S+1, N)`` boolean mask of active agents.
+    """
+    x = np.asarray(positions, dtype=float)
+    mu_arr = np.asarray(mu, dtype=float)
+    steps = x.shape[0] - 1
+    mask = np.ones(x.shape[:2], dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    f = basis.evaluate(x[:-1].reshape(-1, basis.ndim)).reshape((steps, x.shape[1], -1))
+    per_step = np.einsum("snk,sn->sk", f, mask[:-1].astype(float)) * dt
+    sums = np.cumsum(per_step, axis=0)
+    agent_time = np.cumsum(mask[:-1].sum(axis=1) * dt)
+    c = sums / agent_time[:, None]
+    s = c - mu_arr.ravel()[None, :]
+    return np.asarray((s * s) @ basis.lambdas.ravel())

@@ -1,0 +1,138 @@
+"""Circular (2-D) and spherical (3-D) obstacles and the geometry around them.
+
+Each obstacle has three nested radii, measured from its centre:
+
+* ``radius``: the obstacle itself. A sample with distance ``< radius`` is a collision.
+* ``radius + margin`` (the *keep-out* radius): the avoidance law drives ``alpha`` to 0 here and
+  the safety filter never lets an agent step inside it.
+* ``radius + margin + band`` (the *influence* radius): outside it the obstacle has no effect.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CircularObstacle:
+    """A disk (sphere in 3-D) with a safety margin and an influence band.
+
+    Parameters
+    ----------
+    center
+        Centre ``r_o``.
+    radius
+        Radius ``> 0``.
+    margin
+        Safety offset ``re >= 0`` outside the surface (default 0.01, as in the paper's code).
+    band
+        Width ``> 0`` of the influence band outside the margin (default 0.05).
+    """
+
+    center: tuple[float, ...]
+    radius: float
+    margin: float = 0.01
+    band: float = 0.05
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "center", tuple(float(c) for c in self.center))
+        if not all(np.isfinite(self.center)):
+            raise ValueError(f"obstacle centre must be finite, got {self.center}")
+        if not (np.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"obstacle radius must be > 0, got {self.radius}")
+        if not (np.isfinite(self.margin) and self.margin >= 0):
+            raise ValueError(f"obstacle margin must be >= 0, got {self.margin}")
+        if not (np.isfinite(self.band) and self.band > 0):
+            raise ValueError(f"obstacle band must be > 0, got {self.band}")
+
+    @property
+    def keepout(self) -> float:
+        """``radius + margin``."""
+        return self.radius + self.margin
+
+    @property
+    def influence(self) -> float:
+        """``radius + margin + band``."""
+        return self.radius + self.margin + self.band
+
+
+@dataclass(frozen=True)
+class ObstacleSet:
+    """Obstacles as arrays, for vectorised geometry over agents and obstacles.
+
+    Attributes
+    ----------
+    centers
+        ``(M, n)``.
+    radii, margins, bands
+        ``(M,)`` each.
+    """
+
+    centers: FloatArray
+    radii: FloatArray
+    margins: FloatArray
+    bands: FloatArray
+    ndim: int = field(default=2)
+
+    @classmethod
+    def from_obstacles(cls, obstacles: Sequence[CircularObstacle], ndim: int) -> ObstacleSet:
+        """Pack a list of :class:`CircularObstacle` (may be empty)."""
+        if obstacles:
+            centers = np.array([o.center for o in obstacles], dtype=float)
+            if centers.shape[1] != ndim:
+                raise ValueError(f"obstacle centres have dimension {centers.shape[1]}, not {ndim}")
+        else:
+            centers = np.zeros((0, ndim))
+        return cls(
+            centers=centers,
+            radii=np.array([o.radius for o in obstacles], dtype=float),
+            margins=np.array([o.margin for o in obstacles], dtype=float),
+            bands=np.array([o.band for o in obstacles], dtype=float),
+            ndim=ndim,
+        )
+
+    def __len__(self) -> int:
+        return int(self.radii.shape[0])
+
+    @property
+    def keepout(self) -> FloatArray:
+        """``radius + margin`` per obstacle."""
+        return self.radii + self.margins
+
+    @property
+    def influence(self) -> FloatArray:
+        """``radius + margin + band`` per obstacle."""
+        return self.radii + self.margins + self.bands
+
+    def moved_to(self, centers: ArrayLike) -> ObstacleSet:
+        """The same obstacles with new centres ``(M, n)``."""
+        return ObstacleSet(
+            np.asarray(centers, dtype=float), self.radii, self.margins, self.bands, self.ndim
+        )
+
+
+def center_distances(points: ArrayLike, centers: ArrayLike) -> FloatArray:
+    """Distances ``|x_j - c_i|``, shape ``(N, M)``."""
+    x = np.asarray(points, dtype=float)
+    c = np.asarray(centers, dtype=float)
+    diff = x[:, None, :] - c[None, :, :]
+    return np.sqrt(np.einsum("nmi,nmi->nm", diff, diff))
+
+
+def clearance(points: ArrayLike, centers: ArrayLike, radii: ArrayLike) -> FloatArray:
+    """Signed distance from each point to each obstacle surface, ``(N, M)``; negative inside."""
+    return center_distances(points, centers) - np.asarray(radii, dtype=float)[None, :]
+
+
+def min_clearance(points: ArrayLike, centers: ArrayLike, radii: ArrayLike) -> float:
+    """Minimum of :func:`clearance` over all points and obstacles (``inf`` without obstacles)."""
+    r = np.asarray(radii, dtype=float)
+    if r.size == 0 or np.asarray(points).size == 0:
+        return float("inf")
+    return float(clearance(points, centers, r).min())
