@@ -1,6 +1,7 @@
 """Blending the ergodic direction with the obstacle fields (eq. 25 and 29).
 
-.. math:: V_j^* = \\Big(\\prod_i \\alpha_i\\Big) V_j^{opt} + \\sum_i (1 - \\alpha_i) \\hat F_j^{o_i},
+.. math:: V_j^* = \\Big(\\prod_i \\alpha_i\\Big) V_j^{opt}
+   + \\sum_i (1 - \\alpha_i) \\hat F_j^{o_i},
 
 where :math:`\\hat F` is the unit field of eq. 23 (normalised as in the authors' code) and
 :math:`\\alpha_i` a bump of the distance to obstacle :math:`i`. Other agents may be included as

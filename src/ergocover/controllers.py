@@ -22,7 +22,7 @@ from ergocover.avoidance import AvoidanceOptions, blend, fallback_direction
 from ergocover.basis import FourierBasis
 from ergocover.metric import ErgodicMetric
 from ergocover.obstacles import ObstacleSet
-from ergocover.safety import filter_step, reflect_walls
+from ergocover.safety import clip_to_bound, filter_step, reflect_walls
 
 FloatArray = NDArray[np.float64]
 
@@ -166,15 +166,25 @@ class FirstOrderController:
 
         opts = self.avoidance
         if opts is None:
-            u = reflect_walls(x, self.u_max * v_opt, self.dt, self.basis.domain)
-            return u
+            return reflect_walls(
+                x, clip_to_bound(self.u_max * v_opt, self.u_max), self.dt, self.basis.domain
+            )
         all_centers, inner, outer = centers, obs.keepout, obs.influence
         if opts.inter_agent and x.shape[0] > 1:
             keep = opts.agent_radius + opts.agent_margin
             all_centers = np.concatenate([centers, x])
             inner = np.concatenate([inner, np.full(x.shape[0], keep)])
             outer = np.concatenate([outer, np.full(x.shape[0], keep + opts.agent_band)])
-        bl = blend(x, v_opt, p, all_centers, inner, outer, opts.bump, exclude_self=all_centers is not centers)
+        bl = blend(
+            x,
+            v_opt,
+            p,
+            all_centers,
+            inner,
+            outer,
+            opts.bump,
+            exclude_self=all_centers is not centers,
+        )
         norm = np.sqrt(np.einsum("ni,ni->n", bl.direction, bl.direction))
         vanish = norm <= _VANISH_TOL
         direction = bl.direction / np.where(vanish, 1.0, norm)[:, None]
@@ -182,7 +192,7 @@ class FirstOrderController:
             fb = fallback_direction(x, p, centers, obs.keepout)
             direction = np.where(vanish[:, None], fb, direction)
             self.stats.fallback += int(vanish.sum())
-        u = self.u_max * direction  # eq. 24
+        u = clip_to_bound(self.u_max * direction, self.u_max)  # eq. 24
         if not opts.safety_filter:
             return reflect_walls(x, u, self.dt, self.basis.domain)
         res = filter_step(x, u, self.dt, self.basis.domain, centers, obs.keepout)

@@ -142,9 +142,7 @@ class GridDensity(Density):
         if not np.all(np.isfinite(v)):
             raise DensityError("grid density: the array contains NaN or inf")
         if np.any(v < 0):
-            raise DensityError(
-                f"grid density: values must be >= 0, found a minimum of {v.min():g}"
-            )
+            raise DensityError(f"grid density: values must be >= 0, found a minimum of {v.min():g}")
         object.__setattr__(self, "values", v)
 
     def evaluate(self, points: FloatArray) -> FloatArray:

@@ -52,7 +52,10 @@ class Domain:
 
     def cell_centres(self, resolution: tuple[int, ...]) -> list[FloatArray]:
         """Per-axis coordinates of the centres of a regular grid of cells (the DCT-II points)."""
-        return [(np.arange(g) + 0.5) * (length / g) for g, length in zip(resolution, self.lengths)]
+        return [
+            np.asarray((np.arange(g) + 0.5) * (length / g), dtype=np.float64)
+            for g, length in zip(resolution, self.lengths)
+        ]
 
     def wall_distance(self, points: ArrayLike) -> FloatArray:
         """Distance from each point to the nearest wall (negative outside)."""

@@ -63,6 +63,7 @@ def check_pair(controller: HasOrder, dynamics: HasOrder) -> None:
         kinds = {1: "first-order (velocity)", 2: "second-order (acceleration)"}
         raise ConfigurationError(
             f"a {kinds.get(controller.order, controller.order)} controller "
-            f"({type(controller).__name__}) cannot drive {kinds.get(dynamics.order, dynamics.order)} "
+            f"({type(controller).__name__}) cannot drive "
+            f"{kinds.get(dynamics.order, dynamics.order)} "
             f"dynamics ({type(dynamics).__name__}); use a controller of order {dynamics.order}"
         )

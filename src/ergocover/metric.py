@@ -5,7 +5,8 @@ Definition used throughout ergocover
 The time-averaged statistics are normalised by the total *agent-time*
 ``A(t) = int_0^t N(tau) dtau``:
 
-.. math:: c_k(t) = \\frac{1}{A(t)} \\sum_j \\int_0^t f_k(\\gamma_j(\\tau))\\, [j \\text{ active}]\\, d\\tau,
+.. math:: c_k(t) = \\frac{1}{A(t)} \\sum_j \\int_0^t
+   f_k(\\gamma_j(\\tau))\\, [j \\text{ active}]\\, d\\tau,
 
 which is eq. 4 (``A = N t``) when the number of agents is constant and stays a probability
 average when agents fail or join. Integrals are left Riemann sums at the step ``dt``, in the

@@ -116,3 +116,14 @@ def filter_step(
     held = inside | ~domain.contains(nxt)
     v = np.where(held[:, None], 0.0, v)
     return FilterResult(v, acted, held)
+
+
+def clip_to_bound(controls: FloatArray, bound: float) -> FloatArray:
+    """Scale rows of ``controls`` so that ``|u_j| <= bound`` holds in floating point.
+
+    Unit directions times ``bound`` can exceed it by an ulp; the factor ``1 - 4 eps`` keeps every
+    norm, however it is rounded, at or below the bound.
+    """
+    norm = np.sqrt(np.einsum("ni,ni->n", controls, controls))
+    scale = np.where(norm > bound, bound / np.where(norm > 0, norm, 1.0), 1.0)
+    return np.asarray(controls * (scale * (1.0 - 4.0 * np.finfo(float).eps))[:, None])

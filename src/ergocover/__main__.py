@@ -1,0 +1,3 @@
+from ergocover.cli import main
+
+main()

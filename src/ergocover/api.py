@@ -1,0 +1,41 @@
+"""The high-level Python API: run a scenario and get its result."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+
+from ergocover.build import Problem, build_problem
+from ergocover.engine import ProgressFn, StopFlag, simulate
+from ergocover.results import Result
+from ergocover.scenario import Scenario, load_scenario
+
+
+def prepare(
+    scenario: str | Path | Scenario, overrides: Iterable[str] = (), seed: int | None = None
+) -> Problem:
+    """Build the problem of a built-in name, a YAML path or a :class:`Scenario`."""
+    if isinstance(scenario, Scenario):
+        s = scenario
+    else:
+        s = load_scenario(scenario, overrides, seed)
+    return build_problem(s)
+
+
+def run(
+    scenario: str | Path | Scenario = "paper-fig3",
+    overrides: Iterable[str] = (),
+    seed: int | None = None,
+    progress: ProgressFn | None = None,
+    stop: StopFlag | None = None,
+) -> Result:
+    """Run a scenario and return its :class:`~ergocover.results.Result`.
+
+    Examples
+    --------
+    >>> import ergocover
+    >>> res = ergocover.run("paper-fig3", overrides=["simulation.duration=0.1"])
+    >>> res.positions.shape
+    (101, 4, 2)
+    """
+    return simulate(prepare(scenario, overrides, seed), progress=progress, stop=stop)

@@ -1,0 +1,163 @@
+"""Turn a validated :class:`~ergocover.scenario.Scenario` into the objects that run it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ergocover.avoidance import AvoidanceOptions
+from ergocover.basis import FourierBasis
+from ergocover.controllers import FirstOrderController
+from ergocover.densities import (
+    Boxes,
+    Density,
+    GaussianMixture,
+    GridDensity,
+    ObstacleMask,
+    Product,
+    Sum,
+    Uniform,
+    mu_coefficients,
+    sample_grid,
+)
+from ergocover.density_files import read_density_file
+from ergocover.domain import Domain
+from ergocover.dynamics import SingleIntegrator, check_pair
+from ergocover.errors import DensityError, ScenarioError
+from ergocover.obstacles import CircularObstacle, ObstacleSet
+from ergocover.scenario import (
+    BoxesSpec,
+    GaussianMixtureSpec,
+    ImageSpec,
+    ProductSpec,
+    Scenario,
+    SumSpec,
+    UniformSpec,
+)
+
+FloatArray = NDArray[np.float64]
+
+_RANDOM_TRIES = 10_000
+
+
+@dataclass
+class Problem:
+    """Everything a run needs, built from a scenario."""
+
+    scenario: Scenario
+    domain: Domain
+    basis: FourierBasis
+    density: Density
+    density_grid: FloatArray
+    mu: FloatArray
+    obstacles: ObstacleSet
+    controller: FirstOrderController
+    dynamics: Any
+    initial_positions: FloatArray
+
+
+def build_density(spec: Any, domain: Domain) -> Density:
+    """The :class:`~ergocover.densities.Density` of a density spec."""
+    if isinstance(spec, UniformSpec):
+        return Uniform()
+    if isinstance(spec, BoxesSpec):
+        return Boxes(
+            tuple(tuple(b.lower) for b in spec.boxes),
+            tuple(tuple(b.upper) for b in spec.boxes),
+            spec.weight,
+        )
+    if isinstance(spec, GaussianMixtureSpec):
+        return GaussianMixture(
+            np.array([c.mean for c in spec.components]),
+            np.array([c.cov for c in spec.components]),
+            np.array([c.weight for c in spec.components]),
+        )
+    if isinstance(spec, ImageSpec):
+        return GridDensity(read_density_file(spec.path, domain.ndim, spec.invert), domain)
+    if isinstance(spec, ProductSpec):
+        return Product(tuple(build_density(f, domain) for f in spec.factors))
+    if isinstance(spec, SumSpec):
+        weights = tuple(spec.weights) if spec.weights else ()
+        if weights and len(weights) != len(spec.terms):
+            raise DensityError(f"sum density: {len(weights)} weights for {len(spec.terms)} terms")
+        return Sum(tuple(build_density(t, domain) for t in spec.terms), weights)
+    raise ScenarioError(f"unknown density spec {spec!r}")
+
+
+def random_free_positions(
+    count: int,
+    domain: Domain,
+    obstacles: ObstacleSet,
+    rng: np.random.Generator,
+    clearance: float = 0.0,
+) -> FloatArray:
+    """``count`` uniform random points in the box, outside every keep-out radius."""
+    out = np.empty((count, domain.ndim))
+    filled = 0
+    for _ in range(_RANDOM_TRIES):
+        cand = rng.uniform(0.0, 1.0, size=(max(count, 16), domain.ndim)) * domain.upper
+        if len(obstacles):
+            d = np.linalg.norm(cand[:, None] - obstacles.centers[None], axis=-1)
+            ok = np.all(d >= obstacles.keepout[None] + clearance, axis=1)
+            cand = cand[ok]
+        take = min(count - filled, cand.shape[0])
+        out[filled : filled + take] = cand[:take]
+        filled += take
+        if filled == count:
+            return out
+    raise ScenarioError(
+        f"could not find free space for {count} random agent starts after {_RANDOM_TRIES} "
+        "tries; the obstacles (with their margins) cover almost the whole domain"
+    )
+
+
+def build_problem(s: Scenario) -> Problem:
+    """Build the basis, the target coefficients, the obstacles, the controller and dynamics."""
+    domain = Domain(tuple(s.domain.lengths))
+    basis = FourierBasis(domain, s.basis.modes)
+    obstacles = ObstacleSet.from_obstacles(
+        [CircularObstacle(tuple(o.center), o.radius, o.margin, o.band) for o in s.obstacles],
+        domain.ndim,
+    )
+    density = build_density(s.target.density, domain)
+    if s.target.mask_obstacles and len(obstacles):
+        density = ObstacleMask(density, obstacles.centers, obstacles.radii)
+    res = (s.target.resolution,) * domain.ndim
+    grid = sample_grid(density, domain, res)
+    if not np.any(grid > 0):
+        raise DensityError(
+            f"{s.name}: the target density is zero everywhere on the free space "
+            f"(sampled on a {s.target.resolution}-per-axis grid); give it positive weight "
+            "outside the obstacles"
+        )
+    try:
+        mu = mu_coefficients(density, basis, res)
+    except DensityError as err:
+        raise DensityError(f"{s.name}: target.density: {err}") from None
+    if s.agents.positions is not None:
+        x0 = np.asarray(s.agents.positions, dtype=float)
+    else:
+        rng = np.random.default_rng(s.simulation.seed)
+        x0 = random_free_positions(s.agents.n_agents, domain, obstacles, rng)
+    avoidance = None
+    if s.avoidance.enabled:
+        a = s.avoidance
+        avoidance = AvoidanceOptions(
+            bump=a.bump,
+            inter_agent=a.inter_agent,
+            agent_radius=a.agent_radius,
+            agent_margin=a.agent_margin,
+            agent_band=a.agent_band,
+            safety_filter=a.safety_filter,
+        )
+    if s.agents.dynamics != "first-order":
+        raise ScenarioError(f"{s.name}: agents.dynamics '{s.agents.dynamics}' is not available")
+    controller = FirstOrderController(
+        basis, mu, s.agents.u_max, s.simulation.dt, obstacles, avoidance
+    )
+    dynamics = SingleIntegrator()
+    check_pair(controller, dynamics)
+    return Problem(s, domain, basis, density, grid, mu, obstacles, controller, dynamics, x0)

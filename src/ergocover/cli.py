@@ -1,0 +1,213 @@
+"""The ``ergocover`` command line (typer)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from types import FrameType
+from typing import Annotated, Any, TypeVar
+
+import typer
+
+from ergocover.errors import ErgocoverError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Multi-agent ergodic coverage with guaranteed obstacle avoidance.",
+    pretty_exceptions_enable=False,
+)
+
+T = TypeVar("T")
+
+
+def _fail(message: str, code: int = 2) -> None:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _guard(fn: Callable[[], T]) -> T:
+    try:
+        return fn()
+    except ErgocoverError as err:
+        _fail(str(err))
+    raise AssertionError("unreachable")
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[Any]:
+    from ergocover.engine import StopFlag
+
+    flag = StopFlag()
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        flag.stop = True
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield flag
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+class _Progress:
+    """A one-line progress bar on stderr with the current phi, throttled to ~10 Hz."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled and sys.stderr.isatty()
+        self.last = 0.0
+        self.shown = False
+
+    def __call__(self, done: int, total: int, t: float, phi: float) -> None:
+        now = time.monotonic()
+        if not self.enabled or (now - self.last < 0.1 and done < total):
+            return
+        self.last = now
+        frac = done / max(total, 1)
+        bar = "#" * int(30 * frac)
+        sys.stderr.write(f"\r[{bar:<30}] {100 * frac:5.1f}%  t={t:8.3f}  phi={phi:.3e}")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+
+
+@app.command()
+def run(
+    scenario: Annotated[
+        str, typer.Argument(help="Built-in scenario name (see `ergocover scenarios`) or YAML path.")
+    ] = "paper-fig3",
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="Output folder [default: out/<scenario>].")
+    ] = None,
+    seed: Annotated[
+        int | None, typer.Option(help="Random seed (random starts); sets simulation.seed.")
+    ] = None,
+    set_: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Override a field, e.g. --set simulation.duration=1 --set agents.u_max=3 "
+            "--set obstacles.0.radius=0.2 (values are YAML). Repeatable.",
+        ),
+    ] = None,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress bar, no report.")
+    ] = False,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing result.")] = False,
+    plots: Annotated[bool, typer.Option(help="Write snapshots.png and metric.png.")] = True,
+) -> None:
+    """Run a scenario and write result.npz, scenario.yaml, summary.json and the figures.
+
+    Exit codes: 0 done, 1 interrupted (a partial result is written, complete=false),
+    2 bad input.
+    """
+    from ergocover.api import prepare
+    from ergocover.engine import simulate
+    from ergocover.results import prepare_output_dir, save_result
+
+    problem = _guard(lambda: prepare(scenario, set_ or [], seed))
+    name = problem.scenario.name
+    folder = out if out is not None else Path("out") / Path(name).stem
+    _guard(lambda: prepare_output_dir(folder, force))
+    progress = _Progress(not quiet)
+    with _stop_on_signals() as flag:
+        result = simulate(problem, progress=progress, stop=flag)
+    progress.close()
+    _guard(lambda: save_result(result, folder, force=True))
+    if plots:
+        from ergocover.plotting import plot_all
+
+        plot_all(result, folder, tuple(problem.scenario.domain.lengths))
+    s = result.summary
+    if not quiet:
+        clear = s["min_clearance"]
+        typer.echo(
+            f"{name}: phi(T)={s['phi_final']:.3e}  min clearance="
+            f"{'n/a' if clear is None else f'{clear:.4f}'}  inside obstacles="
+            f"{s['samples_inside_obstacles']}  filter={s['safety_filter_acted']}  "
+            f"wall={s['wall_time_s']:.2f}s  -> {folder}"
+        )
+    if not s["complete"]:
+        typer.echo(
+            f"interrupted after {s['steps_completed']} steps; partial result in {folder}", err=True
+        )
+        raise typer.Exit(1)
+
+
+@app.command()
+def validate(
+    file: Annotated[str, typer.Argument(help="Scenario YAML path or built-in name.")],
+    set_: Annotated[list[str] | None, typer.Option("--set", help="Overrides, as for run.")] = None,
+) -> None:
+    """Check a scenario file without running it (exit 0 if valid, 2 if not)."""
+    from ergocover.api import prepare
+
+    problem = _guard(lambda: prepare(file, set_ or []))
+    s = problem.scenario
+    typer.echo(
+        f"{file}: valid ({s.ndim}-D, {problem.initial_positions.shape[0]} {s.agents.dynamics} "
+        f"agents, {len(s.obstacles)} obstacles, {s.simulation.steps} steps)"
+    )
+
+
+@app.command()
+def scenarios(
+    show: Annotated[
+        str | None, typer.Option(help="Print the YAML of this built-in scenario.")
+    ] = None,
+) -> None:
+    """List the built-in scenarios, one line each (or print one with --show)."""
+    from ergocover.scenario import builtin_descriptions, builtin_dir, builtin_names
+
+    if show is not None:
+        if show not in builtin_names():
+            _fail(f"no built-in scenario '{show}'; choose one of {', '.join(builtin_names())}")
+        typer.echo((builtin_dir() / f"{show}.yaml").read_text(), nl=False)
+        return
+    desc = builtin_descriptions()
+    width = max(len(k) for k in desc)
+    for name, text in desc.items():
+        typer.echo(f"{name:<{width}}  {text}")
+
+
+@app.command()
+def plot(
+    folder: Annotated[Path, typer.Argument(help="A folder written by `ergocover run`.")],
+) -> None:
+    """Redraw snapshots.png and metric.png from a saved result."""
+    import yaml
+
+    from ergocover.plotting import plot_all
+    from ergocover.results import load_result
+
+    result = _guard(lambda: load_result(folder))
+    lengths = tuple(yaml.safe_load(result.scenario_yaml)["domain"]["lengths"])
+    for p in plot_all(result, folder, lengths):
+        typer.echo(str(p))
+
+
+@app.command()
+def summary(folder: Annotated[Path, typer.Argument(help="A result folder.")]) -> None:
+    """Print the summary.json of a result."""
+    path = folder / "summary.json"
+    if not path.exists():
+        _fail(f"{folder}: no summary.json")
+    typer.echo(json.dumps(json.loads(path.read_text()), indent=2))
+
+
+def main() -> None:
+    """Entry point of the ``ergocover`` script."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

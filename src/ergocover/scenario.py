@@ -1,0 +1,541 @@
+"""Scenario files: pydantic models, YAML loading, validation and the built-in scenarios.
+
+A scenario describes one experiment completely: the domain, the Fourier basis, the target
+density, the agents and their dynamics, the obstacles, the avoidance options and the time
+stepping. ``load_scenario`` accepts a built-in name or a YAML path; every problem is reported as
+one :class:`~ergocover.errors.ScenarioError` naming the field, the reason and the fix.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Iterable, Mapping
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ergocover.errors import ScenarioError
+
+MAX_STEPS = 20_000_000
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
+
+
+# ---------------------------------------------------------------------------- densities
+class UniformSpec(_Model):
+    """The uniform density."""
+
+    kind: Literal["uniform"] = "uniform"
+
+
+class BoxSpec(_Model):
+    """One axis-aligned box ``lower <= x <= upper``."""
+
+    lower: list[float]
+    upper: list[float]
+
+    @model_validator(mode="after")
+    def _ordered(self) -> BoxSpec:
+        if len(self.lower) != len(self.upper):
+            raise ValueError("lower and upper must have the same length")
+        if any(a >= b for a, b in zip(self.lower, self.upper)):
+            raise ValueError(f"need lower < upper on every axis, got {self.lower} and {self.upper}")
+        return self
+
+
+class BoxesSpec(_Model):
+    """Boxes of relative ``weight`` (1 elsewhere); ``weight: 0`` as in figure 9."""
+
+    kind: Literal["boxes"]
+    boxes: list[BoxSpec] = Field(min_length=1)
+    weight: float = Field(0.0, ge=0.0)
+
+
+class GaussianSpec(_Model):
+    """One component of a Gaussian mixture."""
+
+    mean: list[float]
+    cov: list[list[float]]
+    weight: float = Field(1.0, ge=0.0)
+
+
+class GaussianMixtureSpec(_Model):
+    """A Gaussian mixture."""
+
+    kind: Literal["gaussian_mixture"]
+    components: list[GaussianSpec] = Field(min_length=1)
+
+
+class ImageSpec(_Model):
+    """A density read from a ``.npy`` array or an image (``.png``) stretched over the domain.
+
+    ``.npy`` arrays are indexed ``[ix, iy(, iz)]``. Images are read as displayed: the top row is
+    ``y = L2``; the grey level in [0, 1] is the density (``invert: true`` uses ``1 - grey``).
+    """
+
+    kind: Literal["image"]
+    path: str
+    invert: bool = False
+
+
+class ProductSpec(_Model):
+    """Pointwise product of densities."""
+
+    kind: Literal["product"]
+    factors: list[DensitySpec] = Field(min_length=1)
+
+
+class SumSpec(_Model):
+    """Weighted sum of densities."""
+
+    kind: Literal["sum"]
+    terms: list[DensitySpec] = Field(min_length=1)
+    weights: list[float] | None = None
+
+
+DensitySpec = Annotated[
+    UniformSpec | BoxesSpec | GaussianMixtureSpec | ImageSpec | ProductSpec | SumSpec,
+    Field(discriminator="kind"),
+]
+ProductSpec.model_rebuild()
+SumSpec.model_rebuild()
+
+
+class TargetSpec(_Model):
+    """The target distribution and how ``mu_k`` is computed."""
+
+    density: DensitySpec = Field(default_factory=UniformSpec)
+    mask_obstacles: bool = Field(True, description="zero the density inside obstacles (eq. 33)")
+    resolution: int = Field(200, ge=2, le=4096, description="grid cells per axis for the DCT")
+
+
+# ---------------------------------------------------------------------------- the rest
+class DomainSpec(_Model):
+    """The box ``[0, L1] x ... x [0, Ln]``."""
+
+    lengths: list[float] = Field(default_factory=lambda: [1.0, 1.0])
+
+    @model_validator(mode="after")
+    def _check(self) -> DomainSpec:
+        if len(self.lengths) not in (2, 3):
+            raise ValueError(f"the domain must be 2-D or 3-D, got {len(self.lengths)} lengths")
+        if any(v <= 0 for v in self.lengths):
+            raise ValueError(f"side lengths must be > 0, got {self.lengths}")
+        return self
+
+
+class BasisSpec(_Model):
+    """The Fourier basis."""
+
+    modes: int = Field(50, ge=2, le=512, description="wave numbers per axis, k_i = 0..modes-1")
+
+
+class ObstacleSpec(_Model):
+    """A circular (spherical) obstacle."""
+
+    center: list[float]
+    radius: float = Field(gt=0.0)
+    margin: float = Field(0.01, ge=0.0)
+    band: float = Field(0.05, gt=0.0)
+
+
+class AgentsSpec(_Model):
+    """The agents: how many, where they start, their dynamics and bounds."""
+
+    dynamics: Literal["first-order", "second-order"] = "first-order"
+    count: int | None = Field(None, ge=1, le=100_000)
+    positions: list[list[float]] | None = None
+    u_max: float = Field(5.0, gt=0.0, description="speed bound (first order)")
+
+    @model_validator(mode="after")
+    def _count(self) -> AgentsSpec:
+        if self.positions is None and self.count is None:
+            raise ValueError("give agents.positions or agents.count (random free starts)")
+        if self.positions is not None:
+            if len(self.positions) == 0:
+                raise ValueError("agents.positions is empty: at least one agent is needed")
+            if self.count is not None and self.count != len(self.positions):
+                raise ValueError(
+                    f"agents.count is {self.count} but {len(self.positions)} positions are given"
+                )
+        return self
+
+    @property
+    def n_agents(self) -> int:
+        """Number of agents."""
+        return len(self.positions) if self.positions is not None else int(self.count or 0)
+
+
+class AvoidanceSpec(_Model):
+    """Obstacle avoidance (eq. 22-29) and the discrete-time safety filter."""
+
+    enabled: bool = True
+    bump: Literal["linear_b", "linear", "quadratic", "cubic", "exponential"] = "linear_b"
+    inter_agent: bool = True
+    agent_radius: float = Field(0.01, ge=0.0)
+    agent_margin: float = Field(0.01, ge=0.0)
+    agent_band: float = Field(0.05, gt=0.0)
+    safety_filter: bool = True
+
+
+class SimulationSpec(_Model):
+    """Time stepping and recording."""
+
+    dt: float = Field(0.001, gt=0.0)
+    duration: float = Field(5.0, gt=0.0)
+    record_every: int = Field(1, ge=1)
+    seed: int = Field(0, ge=0)
+    force: bool = Field(False, description=f"allow more than {MAX_STEPS} steps")
+
+    @property
+    def steps(self) -> int:
+        """Number of Euler steps, ``round(duration / dt)``."""
+        return int(round(self.duration / self.dt))
+
+
+class Scenario(_Model):
+    """A complete experiment."""
+
+    name: str = "custom"
+    description: str = ""
+    domain: DomainSpec = Field(default_factory=DomainSpec)
+    basis: BasisSpec = Field(default_factory=BasisSpec)
+    target: TargetSpec = Field(default_factory=TargetSpec)
+    agents: AgentsSpec
+    obstacles: list[ObstacleSpec] = Field(default_factory=list)
+    avoidance: AvoidanceSpec = Field(default_factory=AvoidanceSpec)
+    simulation: SimulationSpec = Field(default_factory=SimulationSpec)
+
+    @property
+    def ndim(self) -> int:
+        """Spatial dimension."""
+        return len(self.domain.lengths)
+
+
+# ---------------------------------------------------------------------------- validation
+def _fmt_loc(loc: Iterable[Any]) -> str:
+    parts: list[str] = []
+    for item in loc:
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        else:
+            parts.append(("." if parts else "") + str(item))
+    return "".join(parts) or "(top level)"
+
+
+def _allowed_keys(loc: tuple[Any, ...]) -> list[str]:
+    model: Any = Scenario
+    for item in loc[:-1]:
+        if isinstance(item, int) or model is None:
+            continue
+        fields = getattr(model, "model_fields", None)
+        if fields is None:
+            # a union member tag such as 'boxes' inside a density
+            model = {
+                "uniform": UniformSpec,
+                "boxes": BoxesSpec,
+                "gaussian_mixture": GaussianMixtureSpec,
+                "image": ImageSpec,
+                "product": ProductSpec,
+                "sum": SumSpec,
+            }.get(str(item), None)
+            continue
+        if item in fields:
+            ann = fields[item].annotation
+            model = _model_of(ann)
+        else:
+            model = {
+                "uniform": UniformSpec,
+                "boxes": BoxesSpec,
+                "gaussian_mixture": GaussianMixtureSpec,
+                "image": ImageSpec,
+                "product": ProductSpec,
+                "sum": SumSpec,
+            }.get(str(item), None)
+    fields = getattr(model, "model_fields", None)
+    return list(fields) if fields else []
+
+
+def _model_of(annotation: Any) -> Any:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in getattr(annotation, "__args__", ()) or ():
+        found = _model_of(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def format_validation_error(err: ValidationError, source: str) -> str:
+    """One readable message for all problems of a pydantic validation error."""
+    lines = [f"{source}: invalid scenario"]
+    for e in err.errors():
+        loc = tuple(x for x in e["loc"] if x not in ("function-after",))
+        where = _fmt_loc(loc)
+        if e["type"] == "extra_forbidden":
+            key = str(loc[-1])
+            allowed = _allowed_keys(loc)
+            close = difflib.get_close_matches(key, allowed, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            choices = f" (allowed: {', '.join(allowed)})" if allowed else ""
+            lines.append(f"  - {where}: unknown key '{key}'{hint}{choices}")
+        elif e["type"] == "missing":
+            lines.append(f"  - {where}: required field is missing")
+        else:
+            msg = e["msg"].removeprefix("Value error, ")
+            given = e.get("input")
+            shown = "" if isinstance(given, (dict, list)) else f" (got {given!r})"
+            lines.append(f"  - {where}: {msg}{shown}")
+    return "\n".join(lines)
+
+
+def check_geometry(s: Scenario) -> None:
+    """Checks that need several fields at once; raises :class:`ScenarioError`.
+
+    * every vector has the domain's dimension, obstacle centres lie in the domain;
+    * no obstacle covers the whole domain;
+    * agent starts lie in the domain and outside every keep-out radius (outside every obstacle
+      when avoidance is off); with inter-agent avoidance no two agents share a point;
+    * the step count is sane, and the step ``u_max dt`` is no longer than ``margin + band`` of
+      any obstacle (the safety condition: an agent cannot jump across the buffer around an
+      obstacle in one step), nor than half the shortest side.
+    """
+    n = s.ndim
+    lengths = np.asarray(s.domain.lengths)
+    problems: list[str] = []
+    for i, o in enumerate(s.obstacles):
+        if len(o.center) != n:
+            problems.append(f"obstacles[{i}].center has {len(o.center)} coordinates, need {n}")
+        elif np.any(np.asarray(o.center) < 0) or np.any(np.asarray(o.center) > lengths):
+            problems.append(
+                f"obstacles[{i}].center {o.center} lies outside the domain {s.domain.lengths}"
+            )
+        else:
+            corners = np.array(np.meshgrid(*[[0.0, L] for L in lengths])).reshape(n, -1).T
+            if np.all(np.linalg.norm(corners - np.asarray(o.center), axis=1) <= o.radius):
+                problems.append(f"obstacles[{i}] (radius {o.radius}) covers the whole domain")
+    if s.agents.positions is not None:
+        for j, p in enumerate(s.agents.positions):
+            if len(p) != n:
+                problems.append(f"agents.positions[{j}] has {len(p)} coordinates, need {n}")
+    for b in _iter_boxes(s.target.density):
+        if len(b.lower) != n:
+            problems.append(f"target.density box {b.lower}..{b.upper} is not {n}-D")
+    steps = s.simulation.steps
+    if steps < 1:
+        problems.append(
+            f"simulation.duration {s.simulation.duration} is shorter than one step "
+            f"dt={s.simulation.dt}"
+        )
+    if steps > MAX_STEPS and not s.simulation.force:
+        problems.append(
+            f"simulation: duration/dt = {steps} steps is above the cap of {MAX_STEPS}; "
+            "set simulation.force: true if you mean it"
+        )
+    if s.target.resolution < s.basis.modes:
+        problems.append(
+            f"target.resolution {s.target.resolution} must be >= basis.modes {s.basis.modes}"
+        )
+    if problems:
+        raise ScenarioError(f"{s.name}: invalid scenario\n  - " + "\n  - ".join(problems))
+
+    step = s.agents.u_max * s.simulation.dt
+    if step > 0.5 * lengths.min():
+        problems.append(
+            f"the step u_max*dt = {step:g} is longer than half the shortest side "
+            f"({0.5 * lengths.min():g}); reduce agents.u_max or simulation.dt"
+        )
+    if s.avoidance.enabled:
+        for i, o in enumerate(s.obstacles):
+            if step > o.margin + o.band:
+                problems.append(
+                    f"obstacles[{i}]: the step u_max*dt = {step:g} is longer than margin + band = "
+                    f"{o.margin + o.band:g}, so the avoidance law could not act in time; "
+                    f"use dt <= {(o.margin + o.band) / s.agents.u_max:g} or a wider band"
+                )
+    if s.agents.positions is not None:
+        pos = np.asarray(s.agents.positions, dtype=float)
+        for j, p in enumerate(pos):
+            if np.any(p < 0) or np.any(p > lengths):
+                problems.append(f"agents.positions[{j}] {p.tolist()} is outside the domain")
+        for i, o in enumerate(s.obstacles):
+            d = np.linalg.norm(pos - np.asarray(o.center), axis=1)
+            limit = o.radius + o.margin if s.avoidance.enabled else o.radius
+            what = "inside the margin of" if s.avoidance.enabled else "inside"
+            for j in (int(v) for v in np.flatnonzero(d < limit)):
+                problems.append(
+                    f"agents.positions[{j}] {pos[j].tolist()} starts {what} obstacles[{i}] "
+                    f"(distance {d[j]:.4g} to its centre < {limit:g}); move it out"
+                )
+        if s.avoidance.enabled and s.avoidance.inter_agent and len(pos) > 1:
+            uniq, inverse, counts = np.unique(pos, axis=0, return_inverse=True, return_counts=True)
+            for row in np.flatnonzero(counts > 1).tolist():
+                same = np.flatnonzero(inverse.ravel() == row).tolist()
+                problems.append(
+                    f"agents.positions{same} are all the point {uniq[row].tolist()}; with "
+                    "avoidance.inter_agent the field between them is undefined; move them apart "
+                    "or set avoidance.inter_agent: false"
+                )
+    if problems:
+        raise ScenarioError(f"{s.name}: invalid scenario\n  - " + "\n  - ".join(problems))
+
+
+def _iter_boxes(spec: Any) -> Iterable[BoxSpec]:
+    if isinstance(spec, BoxesSpec):
+        yield from spec.boxes
+    for child in getattr(spec, "factors", None) or getattr(spec, "terms", None) or []:
+        yield from _iter_boxes(child)
+
+
+def scenario_from_dict(data: Any, source: str = "scenario") -> Scenario:
+    """Validate a plain dictionary; raises :class:`ScenarioError` with every problem."""
+    if data is None:
+        raise ScenarioError(f"{source}: the scenario is empty")
+    if not isinstance(data, Mapping):
+        raise ScenarioError(
+            f"{source}: a scenario must be a mapping of keys (domain, agents, ...), "
+            f"got {type(data).__name__}"
+        )
+    try:
+        s = Scenario.model_validate(dict(data))
+    except ValidationError as err:
+        raise ScenarioError(format_validation_error(err, source)) from None
+    except (TypeError, ValueError, RecursionError) as err:
+        raise ScenarioError(f"{source}: invalid scenario: {err}") from None
+    check_geometry(s)
+    return s
+
+
+# ---------------------------------------------------------------------------- loading
+def builtin_dir() -> Path:
+    """Folder of the built-in scenario files."""
+    return Path(str(resources.files("ergocover") / "builtin"))
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios, sorted."""
+    return sorted(p.stem for p in builtin_dir().glob("*.yaml"))
+
+
+def builtin_descriptions() -> dict[str, str]:
+    """One-line description of each built-in scenario."""
+    out = {}
+    for name in builtin_names():
+        data = yaml.safe_load((builtin_dir() / f"{name}.yaml").read_text())
+        out[name] = str(data.get("description", "")).strip().splitlines()[0]
+    return out
+
+
+def read_yaml(path: Path) -> Any:
+    """Parse a YAML file; syntax errors become a :class:`ScenarioError` with the line."""
+    if not path.exists():
+        names = ", ".join(builtin_names())
+        raise ScenarioError(
+            f"{path}: no such file, and not a built-in scenario (built-ins: {names})"
+        )
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, expected a YAML scenario file")
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise ScenarioError(f"{path}: cannot be read ({err})") from None
+    if not text.strip():
+        raise ScenarioError(f"{path}: the file is empty; see `ergocover scenarios --show`")
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(err, "problem", None) or str(err)
+        raise ScenarioError(f"{path}: YAML syntax error{where}: {problem}") from None
+
+
+def load_scenario_dict(name_or_path: str | Path) -> tuple[dict[str, Any], str, Path | None]:
+    """The raw dictionary of a built-in name or YAML path, its source label and base folder."""
+    text = str(name_or_path)
+    if text in builtin_names():
+        path = builtin_dir() / f"{text}.yaml"
+        return dict(read_yaml(path)), text, None
+    path = Path(text)
+    data = read_yaml(path)
+    if data is None:
+        raise ScenarioError(f"{path}: the file has no content")
+    if not isinstance(data, Mapping):
+        raise ScenarioError(f"{path}: a scenario must be a mapping, got {type(data).__name__}")
+    return dict(data), str(path), path.parent
+
+
+def apply_overrides(data: dict[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """Apply ``key.sub=value`` overrides (values parsed as YAML, list items by index)."""
+    out: dict[str, Any] = yaml.safe_load(yaml.safe_dump(data))
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError(f"--set {item!r}: expected key=value, e.g. simulation.duration=1")
+        key, raw = item.split("=", 1)
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        parts = key.strip().split(".")
+        node: Any = out
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if isinstance(node, list):
+                try:
+                    idx = int(part)
+                    node[idx]
+                except (ValueError, IndexError):
+                    raise ScenarioError(
+                        f"--set {key}: '{part}' is not a valid index of a list of {len(node)}"
+                    ) from None
+                if last:
+                    node[idx] = value
+                else:
+                    node = node[idx]
+            elif isinstance(node, dict):
+                if last:
+                    node[part] = value
+                else:
+                    node = node.setdefault(part, {})
+            else:
+                raise ScenarioError(f"--set {key}: '{part}' is inside a value, not a section")
+    return out
+
+
+def load_scenario(
+    name_or_path: str | Path, overrides: Iterable[str] = (), seed: int | None = None
+) -> Scenario:
+    """Load, override and validate a scenario (built-in name or YAML path)."""
+    data, source, base = load_scenario_dict(name_or_path)
+    ov = list(overrides)
+    if seed is not None:
+        ov.append(f"simulation.seed={int(seed)}")
+    data = apply_overrides(data, ov)
+    if base is not None:
+        _resolve_paths(
+            data.get("target", {}).get("density") if isinstance(data.get("target"), dict) else None,
+            base,
+        )
+    return scenario_from_dict(data, source)
+
+
+def _resolve_paths(spec: Any, base: Path) -> None:
+    if not isinstance(spec, dict):
+        return
+    if spec.get("kind") == "image" and isinstance(spec.get("path"), str):
+        p = Path(spec["path"])
+        if not p.is_absolute():
+            spec["path"] = str((base / p).resolve())
+    for child in spec.get("factors", []) or spec.get("terms", []) or []:
+        _resolve_paths(child, base)
+
+
+def dump_scenario(s: Scenario) -> str:
+    """The scenario as YAML, every field resolved."""
+    return yaml.safe_dump(s.model_dump(mode="json"), sort_keys=False)
