@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from ergocover.avoidance import AvoidanceOptions
 from ergocover.basis import FourierBasis
+from ergocover.braking import segment_safe
 from ergocover.controllers import FirstOrderController
 from ergocover.densities import (
     Boxes,
@@ -25,7 +26,7 @@ from ergocover.densities import (
 )
 from ergocover.density_files import read_density_file
 from ergocover.domain import Domain
-from ergocover.dynamics import SingleIntegrator, check_pair
+from ergocover.dynamics import DoubleIntegrator, SingleIntegrator, check_pair
 from ergocover.errors import DensityError, ScenarioError
 from ergocover.obstacles import CircularObstacle, ObstacleSet
 from ergocover.scenario import (
@@ -37,6 +38,7 @@ from ergocover.scenario import (
     SumSpec,
     UniformSpec,
 )
+from ergocover.second_order import SecondOrderController
 
 FloatArray = NDArray[np.float64]
 
@@ -54,9 +56,10 @@ class Problem:
     density_grid: FloatArray
     mu: FloatArray
     obstacles: ObstacleSet
-    controller: FirstOrderController
+    controller: Any
     dynamics: Any
     initial_positions: FloatArray
+    initial_velocities: FloatArray | None = None
 
 
 def build_density(spec: Any, domain: Domain) -> Density:
@@ -153,11 +156,63 @@ def build_problem(s: Scenario) -> Problem:
             agent_band=a.agent_band,
             safety_filter=a.safety_filter,
         )
-    if s.agents.dynamics != "first-order":
-        raise ScenarioError(f"{s.name}: agents.dynamics '{s.agents.dynamics}' is not available")
-    controller = FirstOrderController(
-        basis, mu, s.agents.u_max, s.simulation.dt, obstacles, avoidance
-    )
-    dynamics = SingleIntegrator()
+    v0 = None
+    controller: FirstOrderController | SecondOrderController
+    dynamics: SingleIntegrator | DoubleIntegrator
+    if s.agents.dynamics == "second-order":
+        ag = s.agents
+        controller = SecondOrderController(
+            basis,
+            mu,
+            f_max=ag.f_max,
+            damping=ag.damping,
+            gain=ag.gain,
+            dt=s.simulation.dt,
+            obstacles=obstacles,
+            v_max=ag.v_max,
+            epsilon=ag.epsilon,
+            avoidance=s.avoidance.enabled,
+        )
+        dynamics = DoubleIntegrator()
+        v0 = np.zeros_like(x0) if ag.velocities is None else np.asarray(ag.velocities, np.float64)
+        _check_initial_braking(s, controller, x0, v0, obstacles, domain)
+    else:
+        controller = FirstOrderController(
+            basis, mu, s.agents.u_max, s.simulation.dt, obstacles, avoidance
+        )
+        dynamics = SingleIntegrator()
     check_pair(controller, dynamics)
-    return Problem(s, domain, basis, density, grid, mu, obstacles, controller, dynamics, x0)
+    return Problem(s, domain, basis, density, grid, mu, obstacles, controller, dynamics, x0, v0)
+
+
+def _check_initial_braking(
+    s: Scenario,
+    controller: SecondOrderController,
+    x0: FloatArray,
+    v0: FloatArray,
+    obstacles: ObstacleSet,
+    domain: Domain,
+) -> None:
+    """Initial velocities must satisfy the braking invariant (always true at rest)."""
+    speed = np.linalg.norm(v0, axis=1)
+    cap = float(controller.scaling.v_max)
+    bad = np.flatnonzero(speed > cap)
+    if bad.size:
+        raise ScenarioError(
+            f"{s.name}: agents.velocities{bad.tolist()} exceed the speed cap v_max = {cap:.4g}"
+        )
+    centers = obstacles.centers if s.avoidance.enabled else obstacles.centers[:0]
+    keep = obstacles.keepout if s.avoidance.enabled else obstacles.keepout[:0]
+    # the braking segment starts at the position one step ahead
+    ok = segment_safe(
+        x0 + v0 * s.simulation.dt, v0, controller.f_max, s.simulation.dt, domain, centers, keep
+    )
+    ok &= segment_safe(
+        x0, np.zeros_like(x0), controller.f_max, s.simulation.dt, domain, centers, keep
+    )
+    bad = np.flatnonzero(~ok)
+    if bad.size:
+        raise ScenarioError(
+            f"{s.name}: agents {bad.tolist()} cannot brake before an obstacle or a wall from "
+            "their initial velocities; start them slower or further away"
+        )

@@ -76,6 +76,12 @@ def simulate(
     n_rec = rec.size
     x = problem.initial_positions.copy()
     n_agents, ndim = x.shape
+    second = ctrl.order == 2
+    v = (
+        problem.initial_velocities.copy()
+        if second and problem.initial_velocities is not None
+        else np.zeros_like(x)
+    )
     centers = problem.obstacles.centers
     radii = problem.obstacles.radii
     upper = problem.domain.upper
@@ -84,7 +90,11 @@ def simulate(
     controls = np.empty((n_rec - 1, n_agents, ndim))
     phi = np.full(n_rec, np.nan)
     clear = np.full(n_rec, np.inf)
+    velocities = np.empty((n_rec, n_agents, ndim)) if second else None
     positions[0] = x
+    if velocities is not None:
+        velocities[0] = v
+    max_speed = float(np.sqrt(np.einsum("ni,ni->n", v, v).max()))
     has_obs = radii.size > 0
     if has_obs:
         clear[0] = clearance_matrix(x, centers, radii).min()
@@ -102,8 +112,15 @@ def simulate(
             if stop is not None and stop.stop:
                 interrupted = True
                 break
-            u = ctrl.step(x)
-            x = dyn.step(x, u, dt)
+            if second:
+                u = ctrl.step(x, v)
+                x, v = dyn.step(x, v, u, dt)
+                sp = float(np.einsum("ni,ni->n", v, v).max())
+                if sp > max_speed * max_speed:
+                    max_speed = float(np.sqrt(sp))
+            else:
+                u = ctrl.step(x)
+                x = dyn.step(x, u, dt)
             done = i + 1
             u_sum += u
             un = float(np.max(np.einsum("ni,ni->n", u, u)))
@@ -120,6 +137,8 @@ def simulate(
                 outside += int((~np.all((x >= 0) & (x <= upper), axis=1)).sum())
             if done == rec[k]:
                 positions[k] = x
+                if velocities is not None:
+                    velocities[k] = v
                 controls[k - 1] = u_sum / (rec[k] - rec[k - 1])
                 u_sum[...] = 0.0
                 phi[k] = ctrl.phi
@@ -132,6 +151,8 @@ def simulate(
     wall = time.perf_counter() - t_start
     if done != rec[k - 1]:  # keep the last completed step even if it was not due
         positions[k] = x
+        if velocities is not None:
+            velocities[k] = v
         controls[k - 1] = u_sum / (done - rec[k - 1])
         phi[k] = ctrl.phi
         clear[k] = float(clearance_matrix(x, centers, radii).min()) if has_obs else np.inf
@@ -147,6 +168,7 @@ def simulate(
         obstacle_centers=np.broadcast_to(centers, (k, *centers.shape)).copy(),
         obstacle_radii=radii.copy(),
         clearance=clear[:k].copy(),
+        velocities=None if velocities is None else velocities[:k].copy(),
         density_grid=problem.density_grid,
         scenario_yaml=dump_scenario(resolved_scenario(problem)),
     )
@@ -173,13 +195,26 @@ def simulate(
         "samples_inside_obstacles": inside,
         "samples_outside_domain": outside,
         "max_control_norm": float(np.sqrt(max_u)),
-        "control_bound": s.agents.u_max,
+        "control_bound": s.agents.f_max if second else s.agents.u_max,
         "safety_filter_acted": ctrl.stats.filter_acted,
         "safety_filter_held": ctrl.stats.filter_held,
         "fallback_directions": ctrl.stats.fallback,
         "wall_time_s": wall,
         "time_per_step_us": wall / max(done, 1) * 1e6,
     }
+    if second:
+        st = ctrl.stats
+        result.summary.update(
+            {
+                "max_speed": max_speed,
+                "speed_cap": float(ctrl.scaling.v_max),
+                "force_cuts": st.force_cuts,
+                "speed_caps": st.speed_caps,
+                "tracking_steps": st.tracking,
+                "max_force_requested": st.max_request,
+                "s_star": [float(v) for v in ctrl.scaling.s_star],
+            }
+        )
     return result
 
 

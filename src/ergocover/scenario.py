@@ -152,6 +152,19 @@ class AgentsSpec(_Model):
     count: int | None = Field(None, ge=1, le=100_000)
     positions: list[list[float]] | None = None
     u_max: float = Field(5.0, gt=0.0, description="speed bound (first order)")
+    velocities: list[list[float]] | None = Field(
+        None, description="initial velocities (second order); default at rest"
+    )
+    f_max: float = Field(100.0, gt=0.0, description="force bound (second order)")
+    damping: float = Field(2.5, ge=0.0, description="c of eq. 21 (second order)")
+    gain: float = Field(30.0, gt=0.0, description="K of eq. 30 (second order)")
+    v_max: float | None = Field(
+        None,
+        gt=0.0,
+        description="speed cap (second order); default: the largest that can "
+        "brake within margin + band of every obstacle",
+    )
+    epsilon: float = Field(1.0, gt=0.0, description="epsilon of eq. 31 (second order)")
 
     @model_validator(mode="after")
     def _count(self) -> AgentsSpec:
@@ -345,13 +358,17 @@ def check_geometry(s: Scenario) -> None:
     if problems:
         raise ScenarioError(f"{s.name}: invalid scenario\n  - " + "\n  - ".join(problems))
 
-    step = s.agents.u_max * s.simulation.dt
+    if s.agents.dynamics == "second-order":
+        problems.extend(_second_order_problems(s))
+        step = 0.0
+    else:
+        step = s.agents.u_max * s.simulation.dt
     if step > 0.5 * lengths.min():
         problems.append(
             f"the step u_max*dt = {step:g} is longer than half the shortest side "
             f"({0.5 * lengths.min():g}); reduce agents.u_max or simulation.dt"
         )
-    if s.avoidance.enabled:
+    if s.avoidance.enabled and s.agents.dynamics == "first-order":
         for i, o in enumerate(s.obstacles):
             if step > o.margin + o.band:
                 problems.append(
@@ -384,6 +401,40 @@ def check_geometry(s: Scenario) -> None:
                 )
     if problems:
         raise ScenarioError(f"{s.name}: invalid scenario\n  - " + "\n  - ".join(problems))
+
+
+def _second_order_problems(s: Scenario) -> list[str]:
+    """The braking conditions of :mod:`ergocover.braking` for force-bounded agents."""
+    from ergocover.braking import braking_distance, max_safe_speed
+
+    a = s.agents
+    dt = s.simulation.dt
+    out: list[str] = []
+    if a.velocities is not None:
+        if a.positions is None or len(a.velocities) != len(a.positions):
+            out.append("agents.velocities needs agents.positions with one velocity per agent")
+        elif any(len(v) != s.ndim for v in a.velocities):
+            out.append(f"agents.velocities must be {s.ndim}-D")
+    if not s.avoidance.enabled:
+        return out
+    for i, o in enumerate(s.obstacles):
+        room = o.margin + o.band
+        if o.margin <= 0:
+            out.append(
+                f"obstacles[{i}]: second-order agents need margin > 0 (the braking check keeps "
+                "a rounding allowance inside it); set e.g. margin: 0.01"
+            )
+        if a.v_max is not None and braking_distance(a.v_max, a.f_max, dt) > room:
+            cap = max_safe_speed(room, a.f_max, dt)
+            out.append(
+                f"obstacles[{i}]: at agents.v_max = {a.v_max:g} the braking distance "
+                f"{float(braking_distance(a.v_max, a.f_max, dt)):.4g} (F_max = {a.f_max:g}, "
+                f"dt = {dt:g}) exceeds margin + band = {room:g}; use v_max <= {cap:.4g}, "
+                "a larger f_max, a smaller dt or a wider band"
+            )
+        if max_safe_speed(room, a.f_max, dt) <= 0:
+            out.append(f"obstacles[{i}]: margin + band = {room:g} is too thin to brake in")
+    return out
 
 
 def _iter_boxes(spec: Any) -> Iterable[BoxSpec]:
