@@ -21,6 +21,9 @@ from ergocover.errors import OutputError
 
 FloatArray = NDArray[np.float64]
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
 RESULT_FILES = ("result.npz", "scenario.yaml", "summary.json")
 ARRAY_KEYS = (
     "t",
@@ -93,6 +96,7 @@ def atomic_write(path: Path, writer: Callable[[IO[bytes]], None]) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; give results normal permissions
         with os.fdopen(fd, "wb") as fh:
             writer(fh)
             fh.flush()

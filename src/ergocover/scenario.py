@@ -308,7 +308,7 @@ def format_validation_error(err: ValidationError, source: str) -> str:
     return "\n".join(lines)
 
 
-def check_geometry(s: Scenario) -> None:
+def check_geometry(s: Scenario, source: str | None = None) -> None:
     """Checks that need several fields at once; raises :class:`ScenarioError`.
 
     * every vector has the domain's dimension, obstacle centres lie in the domain;
@@ -319,6 +319,7 @@ def check_geometry(s: Scenario) -> None:
       any obstacle (the safety condition: an agent cannot jump across the buffer around an
       obstacle in one step), nor than half the shortest side.
     """
+    label = source or s.name
     n = s.ndim
     lengths = np.asarray(s.domain.lengths)
     problems: list[str] = []
@@ -356,7 +357,7 @@ def check_geometry(s: Scenario) -> None:
             f"target.resolution {s.target.resolution} must be >= basis.modes {s.basis.modes}"
         )
     if problems:
-        raise ScenarioError(f"{s.name}: invalid scenario\n  - " + "\n  - ".join(problems))
+        raise ScenarioError(f"{label}: invalid scenario\n  - " + "\n  - ".join(problems))
 
     if s.agents.dynamics == "second-order":
         problems.extend(_second_order_problems(s))
@@ -400,7 +401,7 @@ def check_geometry(s: Scenario) -> None:
                     "or set avoidance.inter_agent: false"
                 )
     if problems:
-        raise ScenarioError(f"{s.name}: invalid scenario\n  - " + "\n  - ".join(problems))
+        raise ScenarioError(f"{label}: invalid scenario\n  - " + "\n  - ".join(problems))
 
 
 def _second_order_problems(s: Scenario) -> list[str]:
@@ -459,7 +460,7 @@ def scenario_from_dict(data: Any, source: str = "scenario") -> Scenario:
         raise ScenarioError(format_validation_error(err, source)) from None
     except (TypeError, ValueError, RecursionError) as err:
         raise ScenarioError(f"{source}: invalid scenario: {err}") from None
-    check_geometry(s)
+    check_geometry(s, source)
     return s
 
 
