@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,15 +28,29 @@ from ergocover.density_files import read_density_file
 from ergocover.domain import Domain
 from ergocover.dynamics import DoubleIntegrator, SingleIntegrator, check_pair
 from ergocover.errors import DensityError, ScenarioError
+from ergocover.motion import (
+    ConstantVelocity,
+    Motion,
+    ObstacleMotion,
+    RandomWalk,
+    Sinusoid,
+    Static,
+    Waypoints,
+)
 from ergocover.obstacles import CircularObstacle, ObstacleSet
 from ergocover.scenario import (
     BoxesSpec,
+    ConstantVelocitySpec,
     GaussianMixtureSpec,
     ImageSpec,
     ProductSpec,
+    RandomWalkSpec,
     Scenario,
+    SinusoidSpec,
     SumSpec,
     UniformSpec,
+    WaypointsSpec,
+    initial_center,
 )
 from ergocover.second_order import SecondOrderController
 
@@ -60,6 +74,89 @@ class Problem:
     dynamics: Any
     initial_positions: FloatArray
     initial_velocities: FloatArray | None = None
+    motion: ObstacleMotion | None = None
+    base_density: Density | None = None
+    events: list[AgentEvent] = field(default_factory=list)
+
+    @property
+    def total_agents(self) -> int:
+        """Agents at the start plus those that join later."""
+        return int(self.initial_positions.shape[0]) + sum(e.kind == "join" for e in self.events)
+
+    @property
+    def moving(self) -> bool:
+        """Whether any obstacle moves."""
+        return self.motion is not None and self.motion.moving
+
+
+@dataclass(frozen=True)
+class AgentEvent:
+    """An agent event resolved to a step: ``fail`` agent ``agent``, or ``join`` as ``agent``."""
+
+    step: int
+    kind: str
+    agent: int
+    position: FloatArray | None = None
+
+
+def masks_moving_obstacles(s: Scenario) -> bool:
+    """Whether the target is re-masked around moving obstacles ('masked' mode)."""
+    return s.target.mask_obstacles and s.target.moving_mask == "masked"
+
+
+def build_motion(s: Scenario, domain: Domain) -> ObstacleMotion:
+    """The motion model of every obstacle."""
+    models: list[Motion] = []
+    upper = domain.upper
+    for i, o in enumerate(s.obstacles):
+        c = np.asarray(o.center, dtype=float)
+        m = o.motion
+        if isinstance(m, ConstantVelocitySpec):
+            models.append(ConstantVelocity(c, np.asarray(m.velocity, float), upper))
+        elif isinstance(m, SinusoidSpec):
+            phase = np.zeros_like(c) if m.phase is None else np.asarray(m.phase, float)
+            models.append(
+                Sinusoid(c, np.asarray(m.amplitude, float), np.asarray(m.period, float), phase)
+            )
+        elif isinstance(m, WaypointsSpec):
+            models.append(Waypoints(c, np.asarray(m.points, float), m.speed, m.loop))
+        elif isinstance(m, RandomWalkSpec):
+            seed = s.simulation.seed + 7919 * (i + 1) if m.seed is None else m.seed
+            models.append(
+                RandomWalk(c, m.speed, m.turn, seed, s.simulation.dt, s.simulation.steps, upper)
+            )
+        else:
+            models.append(Static(c))
+    return ObstacleMotion(tuple(models), domain.ndim)
+
+
+def resolve_events(
+    s: Scenario, domain: Domain, obstacles: ObstacleSet, motion: ObstacleMotion, n0: int
+) -> list[AgentEvent]:
+    """Events sorted by time, with join positions drawn (seeded) in free space at that time."""
+    out: list[AgentEvent] = []
+    next_id = n0
+    rng = np.random.default_rng(s.simulation.seed + 104729)
+    for e in sorted(s.events, key=lambda ev: ev.time):
+        step = int(round(e.time / s.simulation.dt))
+        if e.kind == "fail":
+            assert e.agent is not None
+            out.append(AgentEvent(step, "fail", e.agent))
+            continue
+        now = obstacles.moved_to(motion.centers(step * s.simulation.dt))
+        if e.position is None:
+            pos = random_free_positions(1, domain, now, rng, clearance=0.0)[0]
+        else:
+            pos = np.asarray(e.position, dtype=float)
+            d = np.linalg.norm(now.centers - pos, axis=1) if len(now) else np.zeros(0)
+            if np.any(d < now.keepout):
+                raise ScenarioError(
+                    f"{s.name}: the agent joining at t = {e.time:g} at {e.position} would start "
+                    "inside an obstacle's margin at that time"
+                )
+        out.append(AgentEvent(step, "join", next_id, pos))
+        next_id += 1
+    return out
 
 
 def build_density(spec: Any, domain: Domain) -> Density:
@@ -122,12 +219,22 @@ def build_problem(s: Scenario) -> Problem:
     domain = Domain(tuple(s.domain.lengths))
     basis = FourierBasis(domain, s.basis.modes)
     obstacles = ObstacleSet.from_obstacles(
-        [CircularObstacle(tuple(o.center), o.radius, o.margin, o.band) for o in s.obstacles],
+        [
+            CircularObstacle(tuple(initial_center(o)), o.radius, o.margin, o.band)
+            for o in s.obstacles
+        ],
         domain.ndim,
     )
-    density = build_density(s.target.density, domain)
-    if s.target.mask_obstacles and len(obstacles):
-        density = ObstacleMask(density, obstacles.centers, obstacles.radii)
+    motion = build_motion(s, domain)
+    base_density = build_density(s.target.density, domain)
+    moving = np.array([m.moves for m in motion.models], dtype=bool)
+    if s.target.mask_obstacles and np.any(~moving):
+        base_density = ObstacleMask(
+            base_density, obstacles.centers[~moving], obstacles.radii[~moving]
+        )
+    density = base_density
+    if masks_moving_obstacles(s) and np.any(moving):
+        density = ObstacleMask(base_density, obstacles.centers[moving], obstacles.radii[moving])
     res = (s.target.resolution,) * domain.ndim
     grid = sample_grid(density, domain, res)
     if not np.any(grid > 0):
@@ -182,7 +289,23 @@ def build_problem(s: Scenario) -> Problem:
         )
         dynamics = SingleIntegrator()
     check_pair(controller, dynamics)
-    return Problem(s, domain, basis, density, grid, mu, obstacles, controller, dynamics, x0, v0)
+    events = resolve_events(s, domain, obstacles, motion, x0.shape[0])
+    return Problem(
+        s,
+        domain,
+        basis,
+        density,
+        grid,
+        mu,
+        obstacles,
+        controller,
+        dynamics,
+        x0,
+        v0,
+        motion=motion,
+        base_density=base_density,
+        events=events,
+    )
 
 
 def _check_initial_braking(

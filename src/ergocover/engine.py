@@ -2,21 +2,30 @@
 
 Each step follows the authors' order (see the reference sheet): the controller adds ``f_k`` at
 the current positions times ``dt`` to the running sums, computes ``B_j`` and the bounded control,
-and the dynamics then moves the agents. The engine records every ``record_every`` steps, and
-checks safety (clearance, domain) at *every* step, recorded or not.
+and the dynamics then moves the agents. The engine also
+
+* moves the obstacles (their centres at ``t`` and ``t + dt`` go to the controller),
+* applies agent events (an agent fails, or a new one joins) between steps,
+* re-masks the target around moving obstacles in ``masked`` mode,
+* records every ``record_every`` steps, while checking safety (clearance, domain) at *every*
+  step, recorded or not,
+* flags agents that make no net progress (stuck),
+* and can be stopped (signal, flag) and resumed from a checkpoint bit for bit.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ergocover import __version__
-from ergocover.build import Problem
+from ergocover.build import Problem, masks_moving_obstacles
+from ergocover.densities import ObstacleMask, mu_coefficients
 from ergocover.obstacles import clearance as clearance_matrix
 from ergocover.results import Result
 from ergocover.scenario import Scenario, dump_scenario
@@ -24,6 +33,7 @@ from ergocover.scenario import Scenario, dump_scenario
 FloatArray = NDArray[np.float64]
 
 ProgressFn = Callable[[int, int, float, float], None]
+CheckpointFn = Callable[[dict[str, Any]], None]
 
 
 @dataclass
@@ -55,167 +65,411 @@ def phi_at(t: FloatArray, phi: FloatArray, when: float) -> float:
     return float(phi[i])
 
 
+# Scalars of the engine state saved in checkpoints (arrays are listed in _ARRAYS).
+_SCALARS = (
+    "done",
+    "k",
+    "min_clear",
+    "inside",
+    "outside",
+    "max_u2",
+    "max_speed",
+    "stuck_events",
+    "cornered",
+    "wall",
+)
+_ARRAYS = (
+    "x",
+    "v",
+    "active",
+    "positions",
+    "velocities",
+    "controls",
+    "phi",
+    "clear",
+    "centers",
+    "active_rec",
+    "u_sum",
+    "anchor",
+    "rec",
+)
+
+
+class Simulation:
+    """One run of a :class:`~ergocover.build.Problem`, resumable.
+
+    Use :meth:`run` to advance to the end (or until stopped) and :meth:`result` for the
+    recorded arrays; :meth:`state` / :meth:`from_state` checkpoint and restore everything, so
+    that an interrupted and resumed run equals an uninterrupted one bit for bit.
+    """
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        s = problem.scenario
+        sim = s.simulation
+        self.dt = sim.dt
+        self.steps = sim.steps
+        self.ctrl = problem.controller
+        self.second = self.ctrl.order == 2
+        self.rec = record_steps(self.steps, sim.record_every)
+        n_rec = self.rec.size
+        n_total = problem.total_agents
+        n = problem.domain.ndim
+        n0 = problem.initial_positions.shape[0]
+        m = len(problem.obstacles)
+        self.x = np.full((n_total, n), np.nan)
+        self.x[:n0] = problem.initial_positions
+        self.v = np.zeros((n_total, n))
+        if self.second and problem.initial_velocities is not None:
+            self.v[:n0] = problem.initial_velocities
+        self.active = np.zeros(n_total, dtype=bool)
+        self.active[:n0] = True
+        self.positions = np.full((n_rec, n_total, n), np.nan)
+        self.velocities = np.full((n_rec, n_total, n), np.nan) if self.second else np.zeros(0)
+        self.controls = np.full((n_rec - 1, n_total, n), np.nan)
+        self.phi = np.full(n_rec, np.nan)
+        self.clear = np.full(n_rec, np.inf)
+        self.centers = np.empty((n_rec, m, n))
+        self.active_rec = np.zeros((n_rec, n_total), dtype=bool)
+        self.u_sum = np.zeros((n_total, n))
+        self.anchor = self.x.copy()
+        self.done = 0
+        self.k = 1
+        self.inside = 0
+        self.outside = 0
+        self.max_u2 = 0.0
+        self.stuck_events = 0
+        self.cornered = 0
+        self.wall = 0.0
+        c0 = self._centers(0.0)
+        self.positions[0] = self.x
+        if self.second:
+            self.velocities[0] = self.v
+        self.centers[0] = c0
+        self.active_rec[0] = self.active
+        self.min_clear = self._clearance(self.x[self.active], c0)
+        self.clear[0] = self.min_clear
+        x0 = self.x[self.active]
+        self.outside = int((~problem.domain.contains(x0)).sum())
+        self.max_speed = float(np.sqrt(np.einsum("ni,ni->n", self.v, self.v).max(initial=0.0)))
+        self._window = max(1, int(round(sim.stuck_window / self.dt)))
+        self._events = {e.step: [] for e in problem.events}  # type: dict[int, list[Any]]
+        for e in problem.events:
+            self._events[e.step].append(e)
+
+    # ------------------------------------------------------------------ helpers
+    def _centers(self, t: float) -> FloatArray:
+        p = self.problem
+        if p.moving:
+            assert p.motion is not None
+            return p.motion.centers(t)
+        return p.obstacles.centers
+
+    def _clearance(self, x: FloatArray, centers: FloatArray) -> float:
+        radii = self.problem.obstacles.radii
+        if radii.size == 0 or x.shape[0] == 0:
+            return float("inf")
+        return float(clearance_matrix(x, centers, radii).min())
+
+    def _apply_events(self, step: int) -> None:
+        for e in self._events.get(step, []):
+            ids = np.flatnonzero(self.active)
+            if e.kind == "fail":
+                if not self.active[e.agent]:
+                    continue
+                rank = int(np.searchsorted(ids, e.agent))
+                self.active[e.agent] = False
+                self.v[e.agent] = 0.0
+                if hasattr(self.ctrl, "remove_agents"):
+                    self.ctrl.remove_agents([rank])
+            else:
+                self.x[e.agent] = e.position
+                self.v[e.agent] = 0.0
+                self.active[e.agent] = True
+                self.anchor[e.agent] = e.position
+                if hasattr(self.ctrl, "add_agents"):
+                    self.ctrl.add_agents(1)
+
+    def _remask(self, t: float) -> None:
+        p = self.problem
+        assert p.motion is not None and p.base_density is not None
+        moving = np.array([mm.moves for mm in p.motion.models], dtype=bool)
+        c = p.motion.centers(t)
+        dens = ObstacleMask(p.base_density, c[moving], p.obstacles.radii[moving])
+        res = p.scenario.target.resolution
+        self.ctrl.metric.set_target(mu_coefficients(dens, p.basis, res))
+
+    # ------------------------------------------------------------------ stepping
+    def run(
+        self,
+        progress: ProgressFn | None = None,
+        stop: StopFlag | None = None,
+        checkpoint: CheckpointFn | None = None,
+        checkpoint_every: int = 0,
+        progress_every: int = 250,
+    ) -> bool:
+        """Advance until the end or until stopped; returns whether the run is complete."""
+        p = self.problem
+        dt = self.dt
+        ctrl = self.ctrl
+        dyn = p.dynamics
+        upper = p.domain.upper
+        radii = p.obstacles.radii
+        has_obs = radii.size > 0
+        remask = p.moving and masks_moving_obstacles(p.scenario)
+        remask_every = p.scenario.target.remask_every
+        stuck_r2 = p.scenario.simulation.stuck_radius**2
+        rec = self.rec
+        t_start = time.perf_counter()
+        try:
+            while self.done < self.steps:
+                if stop is not None and stop.stop:
+                    break
+                i = self.done
+                t = i * dt
+                if i in self._events:
+                    self._apply_events(i)
+                if remask and i % remask_every == 0 and i > 0:
+                    self._remask(t)
+                ids = np.flatnonzero(self.active)
+                x = self.x[ids]
+                c_now = self._centers(t)
+                c_next = self._centers(t + dt) if p.moving else c_now
+                if self.second:
+                    v = self.v[ids]
+                    if p.moving:
+                        assert p.motion is not None
+                        u = ctrl.step(
+                            x, v, obstacle_centers=c_now, obstacle_velocities=p.motion.velocities(t)
+                        )
+                    else:
+                        u = ctrl.step(x, v)
+                    x, v = dyn.step(x, v, u, dt)
+                    self.v[ids] = v
+                    sp = float(np.einsum("ni,ni->n", v, v).max(initial=0.0))
+                    if sp > self.max_speed * self.max_speed:
+                        self.max_speed = float(np.sqrt(sp))
+                else:
+                    if p.moving:
+                        u = ctrl.step(x, obstacle_centers=c_now, next_centers=c_next)
+                    else:
+                        u = ctrl.step(x)
+                    x = dyn.step(x, u, dt)
+                self.x[ids] = x
+                self.done = i + 1
+                self.u_sum[ids] += u
+                un = float(np.einsum("ni,ni->n", u, u).max(initial=0.0))
+                if un > self.max_u2:
+                    self.max_u2 = un
+                cmin = float("inf")
+                if has_obs and ids.size:
+                    c = clearance_matrix(x, c_next, radii)
+                    cmin = float(c.min())
+                    if cmin < self.min_clear:
+                        self.min_clear = cmin
+                    if cmin < 0:
+                        self.inside += int((c.min(axis=1) < 0).sum())
+                if np.any(x < 0) or np.any(x > upper):
+                    self.outside += int((~np.all((x >= 0) & (x <= upper), axis=1)).sum())
+                if self.done % self._window == 0:
+                    moved = self.x - self.anchor
+                    still = self.active & (np.einsum("ni,ni->n", moved, moved) < stuck_r2)
+                    self.stuck_events += int(still.sum())
+                    self.anchor = self.x.copy()
+                k = self.k
+                if self.done == rec[k]:
+                    self._record(k, cmin, c_next, rec[k] - rec[k - 1])
+                    self.k += 1
+                if progress is not None and self.done % progress_every == 0:
+                    progress(self.done, self.steps, self.done * dt, ctrl.phi)
+                if (
+                    checkpoint is not None
+                    and checkpoint_every
+                    and (self.done % checkpoint_every == 0 and self.done < self.steps)
+                ):
+                    self.wall += time.perf_counter() - t_start
+                    t_start = time.perf_counter()
+                    checkpoint(self.state())
+        except KeyboardInterrupt:
+            pass
+        self.wall += time.perf_counter() - t_start
+        return self.done == self.steps
+
+    def _record(self, k: int, cmin: float, centers: FloatArray, span: int) -> None:
+        self.positions[k] = self.x
+        if self.second:
+            self.velocities[k] = self.v
+        # mean control per agent over the interval (agents count the steps they were active)
+        self.controls[k - 1] = np.where(self.active[:, None], self.u_sum / span, np.nan)
+        self.u_sum[...] = 0.0
+        self.phi[k] = self.ctrl.phi
+        self.clear[k] = cmin
+        self.centers[k] = centers
+        self.active_rec[k] = self.active
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue this run exactly (numpy arrays and scalars)."""
+        out: dict[str, Any] = {name: np.asarray(getattr(self, name)) for name in _ARRAYS}
+        out.update({name: np.asarray(getattr(self, name)) for name in _SCALARS})
+        metric = self.ctrl.metric.state()
+        out.update({f"metric_{k}": np.asarray(v) for k, v in metric.items()})
+        out.update({f"stats_{k}": np.asarray(v) for k, v in asdict(self.ctrl.stats).items()})
+        for name in ("_p", "_tracked"):
+            value = getattr(self.ctrl, name, None)
+            if value is not None:
+                out[f"ctrl{name}"] = np.asarray(value)
+        return out
+
+    @classmethod
+    def from_state(cls, problem: Problem, state: dict[str, Any]) -> Simulation:
+        """A simulation continuing from :meth:`state`."""
+        sim = cls(problem)
+        for name in _ARRAYS:
+            current = getattr(sim, name)
+            value = np.asarray(state[name])
+            if (
+                name
+                in ("positions", "velocities", "controls", "phi", "clear", "centers", "active_rec")
+                and value.shape[0] < current.shape[0]
+            ):
+                current[: value.shape[0]] = value
+            else:
+                setattr(sim, name, value.copy())
+        for name in _SCALARS:
+            value = np.asarray(state[name]).item()
+            setattr(sim, name, value)
+        sim.ctrl.metric.load_state(
+            {k.removeprefix("metric_"): v for k, v in state.items() if k.startswith("metric_")}
+        )
+        stats = type(sim.ctrl.stats)()
+        for k, v in state.items():
+            if k.startswith("stats_"):
+                setattr(stats, k.removeprefix("stats_"), np.asarray(v).item())
+        sim.ctrl.stats = stats
+        for name in ("_p", "_tracked"):
+            if f"ctrl{name}" in state:
+                setattr(sim.ctrl, name, np.asarray(state[f"ctrl{name}"]).copy())
+        return sim
+
+    # ------------------------------------------------------------------ results
+    def result(self) -> Result:
+        """The recorded arrays up to the last completed step, with the summary."""
+        p = self.problem
+        k = self.k
+        rec = self.rec.copy()
+        positions, velocities = self.positions, self.velocities
+        controls, phi, clear = self.controls, self.phi, self.clear
+        centers, active_rec = self.centers, self.active_rec
+        if self.done != rec[k - 1]:  # keep the last completed step even if it was not due
+            positions, velocities = positions.copy(), velocities.copy()
+            controls, phi, clear = controls.copy(), phi.copy(), clear.copy()
+            centers, active_rec = centers.copy(), active_rec.copy()
+            positions[k] = self.x
+            if self.second:
+                velocities[k] = self.v
+            controls[k - 1] = np.where(
+                self.active[:, None], self.u_sum / (self.done - rec[k - 1]), np.nan
+            )
+            phi[k] = self.ctrl.phi
+            c = self._centers(self.done * self.dt)
+            clear[k] = self._clearance(self.x[self.active], c)
+            centers[k] = c
+            active_rec[k] = self.active
+            rec[k] = self.done
+            k += 1
+        t = np.asarray(rec[:k] * self.dt, dtype=np.float64)
+        has_events = bool(p.events)
+        result = Result(
+            t=t,
+            positions=positions[:k].copy(),
+            controls=controls[: k - 1].copy(),
+            phi=phi[:k].copy(),
+            obstacle_centers=centers[:k].copy(),
+            obstacle_radii=p.obstacles.radii.copy(),
+            clearance=clear[:k].copy(),
+            velocities=velocities[:k].copy() if self.second else None,
+            agent_active=active_rec[:k].copy() if has_events else None,
+            density_grid=p.density_grid,
+            scenario_yaml=dump_scenario(resolved_scenario(p)),
+        )
+        result.summary = self.summary(result)
+        return result
+
+    def summary(self, result: Result) -> dict[str, Any]:
+        """The figures written to ``summary.json``."""
+        p = self.problem
+        s = p.scenario
+        sim = s.simulation
+        ctrl = self.ctrl
+        t = result.t
+        t_end = self.done * self.dt
+        has_obs = len(p.obstacles) > 0
+        out: dict[str, Any] = {
+            "scenario": s.name,
+            "ergocover_version": __version__,
+            "complete": self.done == self.steps,
+            "dynamics": s.agents.dynamics,
+            "n_agents": int(p.initial_positions.shape[0]),
+            "n_agents_total": int(p.total_agents),
+            "n_obstacles": len(p.obstacles),
+            "moving_obstacles": bool(p.moving),
+            "steps_completed": self.done,
+            "steps_planned": self.steps,
+            "dt": self.dt,
+            "t_final": t_end,
+            "phi_final": float(ctrl.phi) if self.done else float("nan"),
+            "phi_at": {
+                f"{frac * sim.duration:g}": phi_at(t, result.phi, frac * sim.duration)
+                for frac in (0.1, 0.5, 1.0)
+                if self.done and frac * sim.duration <= t_end + 1e-12
+            },
+            "loglog_slope": loglog_slope(t, result.phi, 0.1 * sim.duration, sim.duration),
+            "min_clearance": self.min_clear if has_obs else None,
+            "samples_inside_obstacles": self.inside,
+            "samples_outside_domain": self.outside,
+            "max_control_norm": float(np.sqrt(self.max_u2)),
+            "control_bound": s.agents.f_max if self.second else s.agents.u_max,
+            "safety_filter_acted": ctrl.stats.filter_acted,
+            "safety_filter_held": ctrl.stats.filter_held,
+            "fallback_directions": ctrl.stats.fallback,
+            "cornered": int(getattr(ctrl.stats, "cornered", 0)),
+            "stuck_events": self.stuck_events,
+            "wall_time_s": self.wall,
+            "time_per_step_us": self.wall / max(self.done, 1) * 1e6,
+        }
+        if self.second:
+            st = ctrl.stats
+            out.update(
+                {
+                    "max_speed": self.max_speed,
+                    "speed_cap": float(ctrl.scaling.v_max),
+                    "force_cuts": st.force_cuts,
+                    "speed_caps": st.speed_caps,
+                    "tracking_steps": st.tracking,
+                    "max_force_requested": st.max_request,
+                    "s_star": [float(v) for v in ctrl.scaling.s_star],
+                }
+            )
+        return out
+
+
 def simulate(
     problem: Problem,
     progress: ProgressFn | None = None,
     stop: StopFlag | None = None,
     progress_every: int = 250,
+    checkpoint: CheckpointFn | None = None,
+    checkpoint_every: int = 0,
 ) -> Result:
     """Run a problem to its duration (or until ``stop`` is set / Ctrl-C) and return the result.
 
     An interrupted run returns what it computed up to the last completed step, with
     ``summary["complete"] = False``.
     """
-    s = problem.scenario
-    sim = s.simulation
-    dt = sim.dt
-    steps = sim.steps
-    ctrl = problem.controller
-    dyn = problem.dynamics
-    rec = record_steps(steps, sim.record_every)
-    n_rec = rec.size
-    x = problem.initial_positions.copy()
-    n_agents, ndim = x.shape
-    second = ctrl.order == 2
-    v = (
-        problem.initial_velocities.copy()
-        if second and problem.initial_velocities is not None
-        else np.zeros_like(x)
-    )
-    centers = problem.obstacles.centers
-    radii = problem.obstacles.radii
-    upper = problem.domain.upper
-
-    positions = np.empty((n_rec, n_agents, ndim))
-    controls = np.empty((n_rec - 1, n_agents, ndim))
-    phi = np.full(n_rec, np.nan)
-    clear = np.full(n_rec, np.inf)
-    velocities = np.empty((n_rec, n_agents, ndim)) if second else None
-    positions[0] = x
-    if velocities is not None:
-        velocities[0] = v
-    max_speed = float(np.sqrt(np.einsum("ni,ni->n", v, v).max()))
-    has_obs = radii.size > 0
-    if has_obs:
-        clear[0] = clearance_matrix(x, centers, radii).min()
-    min_clear = clear[0]
-    inside = 0
-    outside = int((~np.all((x >= 0) & (x <= upper), axis=1)).sum())
-    max_u = 0.0
-    u_sum = np.zeros_like(x)
-    k = 1
-    done = 0
-    interrupted = False
-    t_start = time.perf_counter()
-    try:
-        for i in range(steps):
-            if stop is not None and stop.stop:
-                interrupted = True
-                break
-            if second:
-                u = ctrl.step(x, v)
-                x, v = dyn.step(x, v, u, dt)
-                sp = float(np.einsum("ni,ni->n", v, v).max())
-                if sp > max_speed * max_speed:
-                    max_speed = float(np.sqrt(sp))
-            else:
-                u = ctrl.step(x)
-                x = dyn.step(x, u, dt)
-            done = i + 1
-            u_sum += u
-            un = float(np.max(np.einsum("ni,ni->n", u, u)))
-            if un > max_u:
-                max_u = un
-            if has_obs:
-                c = clearance_matrix(x, centers, radii)
-                cmin = float(c.min())
-                if cmin < min_clear:
-                    min_clear = cmin
-                if cmin < 0:
-                    inside += int((c.min(axis=1) < 0).sum())
-            if np.any(x < 0) or np.any(x > upper):
-                outside += int((~np.all((x >= 0) & (x <= upper), axis=1)).sum())
-            if done == rec[k]:
-                positions[k] = x
-                if velocities is not None:
-                    velocities[k] = v
-                controls[k - 1] = u_sum / (rec[k] - rec[k - 1])
-                u_sum[...] = 0.0
-                phi[k] = ctrl.phi
-                clear[k] = cmin if has_obs else np.inf
-                k += 1
-            if progress is not None and done % progress_every == 0:
-                progress(done, steps, done * dt, ctrl.phi)
-    except KeyboardInterrupt:
-        interrupted = True
-    wall = time.perf_counter() - t_start
-    if done != rec[k - 1]:  # keep the last completed step even if it was not due
-        positions[k] = x
-        if velocities is not None:
-            velocities[k] = v
-        controls[k - 1] = u_sum / (done - rec[k - 1])
-        phi[k] = ctrl.phi
-        clear[k] = float(clearance_matrix(x, centers, radii).min()) if has_obs else np.inf
-        rec = rec.copy()
-        rec[k] = done
-        k += 1
-    t = np.asarray(rec[:k] * dt, dtype=np.float64)
-    result = Result(
-        t=t,
-        positions=positions[:k].copy(),
-        controls=controls[: k - 1].copy(),
-        phi=phi[:k].copy(),
-        obstacle_centers=np.broadcast_to(centers, (k, *centers.shape)).copy(),
-        obstacle_radii=radii.copy(),
-        clearance=clear[:k].copy(),
-        velocities=None if velocities is None else velocities[:k].copy(),
-        density_grid=problem.density_grid,
-        scenario_yaml=dump_scenario(resolved_scenario(problem)),
-    )
-    t_end = done * dt
-    result.summary = {
-        "scenario": s.name,
-        "ergocover_version": __version__,
-        "complete": (not interrupted) and done == steps,
-        "dynamics": s.agents.dynamics,
-        "n_agents": n_agents,
-        "n_obstacles": int(radii.size),
-        "steps_completed": done,
-        "steps_planned": steps,
-        "dt": dt,
-        "t_final": t_end,
-        "phi_final": float(ctrl.phi) if done else float("nan"),
-        "phi_at": {
-            f"{frac * sim.duration:g}": phi_at(t, result.phi, frac * sim.duration)
-            for frac in (0.1, 0.5, 1.0)
-            if done and frac * sim.duration <= t_end + 1e-12
-        },
-        "loglog_slope": loglog_slope(t, result.phi, 0.1 * sim.duration, sim.duration),
-        "min_clearance": min_clear if has_obs else None,
-        "samples_inside_obstacles": inside,
-        "samples_outside_domain": outside,
-        "max_control_norm": float(np.sqrt(max_u)),
-        "control_bound": s.agents.f_max if second else s.agents.u_max,
-        "safety_filter_acted": ctrl.stats.filter_acted,
-        "safety_filter_held": ctrl.stats.filter_held,
-        "fallback_directions": ctrl.stats.fallback,
-        "wall_time_s": wall,
-        "time_per_step_us": wall / max(done, 1) * 1e6,
-    }
-    if second:
-        st = ctrl.stats
-        result.summary.update(
-            {
-                "max_speed": max_speed,
-                "speed_cap": float(ctrl.scaling.v_max),
-                "force_cuts": st.force_cuts,
-                "speed_caps": st.speed_caps,
-                "tracking_steps": st.tracking,
-                "max_force_requested": st.max_request,
-                "s_star": [float(v) for v in ctrl.scaling.s_star],
-            }
-        )
-    return result
+    sim = Simulation(problem)
+    sim.run(progress, stop, checkpoint, checkpoint_every, progress_every)
+    return sim.result()
 
 
 def resolved_scenario(problem: Problem) -> Scenario:

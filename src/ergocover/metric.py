@@ -46,6 +46,14 @@ class ErgodicMetric:
         self.agent_time = 0.0
         self.time = 0.0
 
+    def set_target(self, mu: ArrayLike) -> None:
+        """Replace ``mu_k`` (e.g. re-masked around moving obstacles); the sums are kept."""
+        mu_arr = np.array(mu, dtype=float)
+        if mu_arr.shape != self.basis.shape:
+            raise ValueError(f"mu has shape {mu_arr.shape}, expected {self.basis.shape}")
+        mu_arr.setflags(write=False)
+        self.mu = mu_arr
+
     def reset(self) -> None:
         """Forget the trajectory: ``S_k = 0``, ``t = 0``."""
         self.trajectory_sum[...] = 0.0
@@ -85,6 +93,7 @@ class ErgodicMetric:
             "trajectory_sum": self.trajectory_sum.copy(),
             "agent_time": self.agent_time,
             "time": self.time,
+            "mu": np.array(self.mu),
         }
 
     def load_state(self, state: dict[str, object]) -> None:
@@ -92,6 +101,8 @@ class ErgodicMetric:
         self.trajectory_sum[...] = np.asarray(state["trajectory_sum"], dtype=float)
         self.agent_time = float(state["agent_time"])  # type: ignore[arg-type]
         self.time = float(state["time"])  # type: ignore[arg-type]
+        if "mu" in state:
+            self.set_target(np.asarray(state["mu"]))
 
 
 def phi_from_trajectory(

@@ -113,6 +113,12 @@ class TargetSpec(_Model):
     density: DensitySpec = Field(default_factory=UniformSpec)
     mask_obstacles: bool = Field(True, description="zero the density inside obstacles (eq. 33)")
     resolution: int = Field(200, ge=2, le=4096, description="grid cells per axis for the DCT")
+    moving_mask: Literal["static", "masked"] = Field(
+        "static",
+        description="moving obstacles: 'static' never masks them (the authors' choice); "
+        "'masked' re-masks the density at their current positions every remask_every steps",
+    )
+    remask_every: int = Field(50, ge=1)
 
 
 # ---------------------------------------------------------------------------- the rest
@@ -136,13 +142,85 @@ class BasisSpec(_Model):
     modes: int = Field(50, ge=2, le=512, description="wave numbers per axis, k_i = 0..modes-1")
 
 
+class StaticMotionSpec(_Model):
+    """The obstacle does not move."""
+
+    kind: Literal["static"] = "static"
+
+
+class ConstantVelocitySpec(_Model):
+    """Constant velocity, reflected at the walls."""
+
+    kind: Literal["constant_velocity"]
+    velocity: list[float]
+
+
+class SinusoidSpec(_Model):
+    """``c_i(t) = center_i + amplitude_i sin(2 pi t / period_i + phase_i)`` per axis."""
+
+    kind: Literal["sinusoid"]
+    amplitude: list[float]
+    period: list[float]
+    phase: list[float] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> SinusoidSpec:
+        if any(p <= 0 for p in self.period):
+            raise ValueError(f"periods must be > 0, got {self.period}")
+        if any(a < 0 for a in self.amplitude):
+            raise ValueError(f"amplitudes must be >= 0, got {self.amplitude}")
+        return self
+
+
+class WaypointsSpec(_Model):
+    """Constant-speed travel from the centre through ``points`` (looping by default)."""
+
+    kind: Literal["waypoints"]
+    points: list[list[float]] = Field(min_length=1)
+    speed: float = Field(gt=0.0)
+    loop: bool = True
+
+
+class RandomWalkSpec(_Model):
+    """A seeded random walk at constant ``speed``; heading diffuses at rate ``turn``."""
+
+    kind: Literal["random_walk"]
+    speed: float = Field(gt=0.0)
+    turn: float = Field(3.0, ge=0.0)
+    seed: int | None = Field(None, ge=0, description="default: simulation.seed + index")
+
+
+MotionSpec = Annotated[
+    StaticMotionSpec | ConstantVelocitySpec | SinusoidSpec | WaypointsSpec | RandomWalkSpec,
+    Field(discriminator="kind"),
+]
+
+
 class ObstacleSpec(_Model):
-    """A circular (spherical) obstacle."""
+    """A circular (spherical) obstacle, static unless ``motion`` says otherwise."""
 
     center: list[float]
     radius: float = Field(gt=0.0)
     margin: float = Field(0.01, ge=0.0)
     band: float = Field(0.05, gt=0.0)
+    motion: MotionSpec = Field(default_factory=StaticMotionSpec)
+
+
+class EventSpec(_Model):
+    """An agent event: ``fail`` (agent index stops and leaves coverage) or ``join``."""
+
+    time: float = Field(ge=0.0)
+    kind: Literal["fail", "join"]
+    agent: int | None = Field(None, ge=0, description="index of the failing agent")
+    position: list[float] | None = Field(None, description="join position; default random")
+
+    @model_validator(mode="after")
+    def _check(self) -> EventSpec:
+        if self.kind == "fail" and self.agent is None:
+            raise ValueError("a 'fail' event needs the index of the failing agent ('agent')")
+        if self.kind == "join" and self.agent is not None:
+            raise ValueError("a 'join' event adds a new agent; give 'position', not 'agent'")
+        return self
 
 
 class AgentsSpec(_Model):
@@ -205,6 +283,15 @@ class SimulationSpec(_Model):
     record_every: int = Field(1, ge=1)
     seed: int = Field(0, ge=0)
     force: bool = Field(False, description=f"allow more than {MAX_STEPS} steps")
+    checkpoint_every: int = Field(
+        50_000, ge=0, description="steps between checkpoints of a CLI run (0: only on interrupt)"
+    )
+    stuck_window: float = Field(
+        0.5,
+        gt=0.0,
+        description="an agent that moves less than stuck_radius over this time is stuck",
+    )
+    stuck_radius: float = Field(0.005, gt=0.0)
 
     @property
     def steps(self) -> int:
@@ -224,6 +311,7 @@ class Scenario(_Model):
     obstacles: list[ObstacleSpec] = Field(default_factory=list)
     avoidance: AvoidanceSpec = Field(default_factory=AvoidanceSpec)
     simulation: SimulationSpec = Field(default_factory=SimulationSpec)
+    events: list[EventSpec] = Field(default_factory=list)
 
     @property
     def ndim(self) -> int:
@@ -377,13 +465,15 @@ def check_geometry(s: Scenario, source: str | None = None) -> None:
                     f"{o.margin + o.band:g}, so the avoidance law could not act in time; "
                     f"use dt <= {(o.margin + o.band) / s.agents.u_max:g} or a wider band"
                 )
+    problems.extend(_motion_problems(s, lengths))
+    problems.extend(_event_problems(s, lengths))
     if s.agents.positions is not None:
         pos = np.asarray(s.agents.positions, dtype=float)
         for j, p in enumerate(pos):
             if np.any(p < 0) or np.any(p > lengths):
                 problems.append(f"agents.positions[{j}] {p.tolist()} is outside the domain")
         for i, o in enumerate(s.obstacles):
-            d = np.linalg.norm(pos - np.asarray(o.center), axis=1)
+            d = np.linalg.norm(pos - initial_center(o), axis=1)
             limit = o.radius + o.margin if s.avoidance.enabled else o.radius
             what = "inside the margin of" if s.avoidance.enabled else "inside"
             for j in (int(v) for v in np.flatnonzero(d < limit)):
@@ -402,6 +492,114 @@ def check_geometry(s: Scenario, source: str | None = None) -> None:
                 )
     if problems:
         raise ScenarioError(f"{label}: invalid scenario\n  - " + "\n  - ".join(problems))
+
+
+def initial_center(o: ObstacleSpec) -> np.ndarray:
+    """The centre of an obstacle at ``t = 0`` (a sinusoid may start away from ``center``)."""
+    c = np.asarray(o.center, dtype=float)
+    m = o.motion
+    if isinstance(m, SinusoidSpec):
+        phase = np.zeros_like(c) if m.phase is None else np.asarray(m.phase, float)
+        return c + np.asarray(m.amplitude, float) * np.sin(phase)
+    return c
+
+
+def obstacle_speed_bound(o: ObstacleSpec) -> float:
+    """An upper bound on the speed of an obstacle's centre."""
+    m = o.motion
+    if isinstance(m, ConstantVelocitySpec):
+        return float(np.linalg.norm(m.velocity))
+    if isinstance(m, SinusoidSpec):
+        return float(np.linalg.norm(np.asarray(m.amplitude) * 2 * np.pi / np.asarray(m.period)))
+    if isinstance(m, (WaypointsSpec, RandomWalkSpec)):
+        return float(m.speed)
+    return 0.0
+
+
+#: Moving obstacles must be at most this fraction of the agents' speed (so they can escape).
+ESCAPE_RATIO = 0.8
+
+
+def _motion_problems(s: Scenario, lengths: np.ndarray) -> list[str]:
+    n = len(lengths)
+    out: list[str] = []
+    for i, o in enumerate(s.obstacles):
+        m = o.motion
+        where = f"obstacles[{i}].motion"
+        vectors = {
+            "velocity": getattr(m, "velocity", None),
+            "amplitude": getattr(m, "amplitude", None),
+            "period": getattr(m, "period", None),
+            "phase": getattr(m, "phase", None),
+        }
+        bad = [k for k, v in vectors.items() if v is not None and len(v) != n]
+        if bad:
+            out.append(f"{where}: {', '.join(bad)} must have {n} components")
+            continue
+        if isinstance(m, SinusoidSpec):
+            lo = np.asarray(o.center) - np.asarray(m.amplitude)
+            hi = np.asarray(o.center) + np.asarray(m.amplitude)
+            if np.any(lo < 0) or np.any(hi > lengths):
+                out.append(
+                    f"{where}: the sinusoid sweeps the centre over {lo.tolist()}..{hi.tolist()}, "
+                    f"outside the domain {lengths.tolist()}; obstacles may not leave it"
+                )
+        if isinstance(m, WaypointsSpec):
+            for k, w in enumerate(m.points):
+                if len(w) != n or np.any(np.asarray(w) < 0) or np.any(np.asarray(w) > lengths):
+                    out.append(f"{where}.points[{k}] {w} is not a point of the domain")
+        speed = obstacle_speed_bound(o)
+        if speed == 0 or not s.avoidance.enabled:
+            continue
+        if s.agents.dynamics == "first-order":
+            agent_speed = s.agents.u_max
+            if speed > ESCAPE_RATIO * agent_speed:
+                out.append(
+                    f"{where}: the obstacle moves at up to {speed:.4g}, faster than "
+                    f"{ESCAPE_RATIO:g} x u_max = {ESCAPE_RATIO * agent_speed:.4g}, so agents "
+                    "could not escape it; slow it down or raise agents.u_max"
+                )
+            elif (agent_speed + speed) * s.simulation.dt > o.margin + o.band:
+                out.append(
+                    f"{where}: agent and obstacle together close (u_max + {speed:.4g}) * dt = "
+                    f"{(agent_speed + speed) * s.simulation.dt:.4g} per step, more than "
+                    f"margin + band = {o.margin + o.band:g}; reduce simulation.dt"
+                )
+        else:
+            from ergocover.braking import max_safe_speed
+
+            room = float(min(ob.margin + ob.band for ob in s.obstacles))
+            cap = s.agents.v_max or max_safe_speed(room, s.agents.f_max, s.simulation.dt)
+            if speed > 0.5 * cap:
+                out.append(
+                    f"{where}: the obstacle moves at up to {speed:.4g}, more than half the "
+                    f"agents' speed cap v_max = {cap:.4g}; force-bounded agents could not "
+                    "escape it"
+                )
+    return out
+
+
+def _event_problems(s: Scenario, lengths: np.ndarray) -> list[str]:
+    out: list[str] = []
+    count = s.agents.n_agents
+    for k, e in enumerate(sorted(s.events, key=lambda ev: ev.time)):
+        where = f"events (at t = {e.time:g})"
+        if e.time > s.simulation.duration:
+            out.append(f"{where}: after the end of the run ({s.simulation.duration:g})")
+        if e.kind == "fail":
+            assert e.agent is not None
+            if e.agent >= count:
+                out.append(f"{where}: agent {e.agent} does not exist (there are {count} by then)")
+        else:
+            if e.position is not None and (
+                len(e.position) != len(lengths)
+                or np.any(np.asarray(e.position) < 0)
+                or np.any(np.asarray(e.position) > lengths)
+            ):
+                out.append(f"{where}: join position {e.position} is not a point of the domain")
+            count += 1
+        del k
+    return out
 
 
 def _second_order_problems(s: Scenario) -> list[str]:

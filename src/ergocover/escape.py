@@ -1,0 +1,123 @@
+"""Safety filter for first-order agents among *moving* obstacles.
+
+With static obstacles :func:`ergocover.safety.filter_step` is exact. When obstacles move, the
+end of a step must clear every keep-out ball at its position one step later, ``c(t + dt)``.
+This filter keeps the proposal whenever it does; otherwise it tries, in order of closeness to
+the proposal:
+
+1. the proposal with its inward part *relative to the obstacle's motion* removed, for the
+   obstacle it would violate most (a tangential step in the obstacle's frame), scaled to
+   ``u_max`` if needed;
+2. a fixed, deterministic fan of full-speed directions (16 in 2-D, 26 in 3-D) and standing
+   still.
+
+It takes the admissible candidate with the largest dot product with the proposal. As long as
+validation holds (each obstacle slower than the agents, keep-out balls that leave room), an
+admissible candidate exists for an agent near one obstacle: moving straight away outruns it.
+If none is admissible (an agent truly *cornered* between obstacles or an obstacle and a wall),
+the candidate that keeps the largest clearance is used and the agent is counted as cornered.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ergocover.domain import Domain
+from ergocover.safety import reflect_walls
+
+FloatArray = NDArray[np.float64]
+
+
+@cache
+def escape_directions(ndim: int) -> FloatArray:
+    """The deterministic fan of unit directions (16 in 2-D, 26 in 3-D)."""
+    if ndim == 2:
+        a = np.arange(16) * (2 * np.pi / 16)
+        return np.stack([np.cos(a), np.sin(a)], axis=1)
+    g = np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T
+    g = g[np.any(g != 0, axis=1)].astype(float)
+    return g / np.linalg.norm(g, axis=1, keepdims=True)
+
+
+@dataclass(frozen=True)
+class EscapeResult:
+    """Velocities after the filter; agents it changed; agents it could not make safe."""
+
+    velocities: FloatArray
+    acted: NDArray[np.bool_]
+    cornered: NDArray[np.bool_]
+
+
+def _margin_left(
+    ends: FloatArray, centers: FloatArray, keepout: FloatArray, upper: FloatArray
+) -> FloatArray:
+    """Smallest of (distance - keepout) over obstacles and (distance to walls); ``(...,)``."""
+    q = ends[..., None, :] - centers
+    gap = np.sqrt(np.einsum("...mi,...mi->...m", q, q)) - keepout
+    obs = gap.min(axis=-1) if centers.shape[0] else np.full(ends.shape[:-1], np.inf)
+    wall = np.minimum(ends, upper - ends).min(axis=-1)
+    return np.minimum(obs, np.where(wall >= 0, np.inf, wall))
+
+
+def filter_step_moving(
+    positions: FloatArray,
+    velocities: FloatArray,
+    dt: float,
+    domain: Domain,
+    centers_now: FloatArray,
+    centers_next: FloatArray,
+    keepout: FloatArray,
+    u_max: float,
+) -> EscapeResult:
+    """Make the step ``x + v dt`` clear every keep-out ball at its position at ``t + dt``."""
+    v = reflect_walls(positions, velocities, dt, domain)
+    n_agents, n = positions.shape
+    upper = domain.upper
+    ends = positions + v * dt
+    ok = _margin_left(ends, centers_next, keepout, upper) >= 0
+    acted = ~ok
+    cornered = np.zeros(n_agents, dtype=bool)
+    if np.all(ok) or centers_next.shape[0] == 0:
+        return EscapeResult(v, acted & (centers_next.shape[0] > 0), cornered)
+    idx = np.flatnonzero(~ok)
+    x = positions[idx]
+    prop = v[idx]
+    shift = centers_next - centers_now  # (M, n)
+    q_next = (x + prop * dt)[:, None, :] - centers_next[None]
+    depth = keepout[None] - np.sqrt(np.einsum("bmi,bmi->bm", q_next, q_next))
+    worst = np.argmax(depth, axis=1)
+    normal = x - centers_now[worst]
+    normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+    rel = prop * dt - shift[worst]
+    rel = rel - np.minimum(np.einsum("bi,bi->b", rel, normal), 0.0)[:, None] * normal
+    proj = (rel + shift[worst]) / dt
+    pn = np.linalg.norm(proj, axis=1)
+    proj *= np.minimum(1.0, u_max * (1 - 1e-12) / np.maximum(pn, 1e-300))[:, None]
+    fan = escape_directions(n) * (u_max * (1 - 1e-12))
+    cands = np.concatenate(
+        [
+            proj[:, None, :],
+            np.broadcast_to(fan, (idx.size, *fan.shape)),
+            np.zeros((idx.size, 1, n)),
+        ],
+        axis=1,
+    )  # (B, K, n)
+    cands = reflect_walls(
+        np.repeat(x, cands.shape[1], axis=0), cands.reshape(-1, n), dt, domain
+    ).reshape(cands.shape)
+    ends = x[:, None, :] + cands * dt
+    left = _margin_left(ends, centers_next, keepout, upper)  # (B, K)
+    admissible = left >= 0
+    score = np.einsum("bki,bi->bk", cands, prop)
+    score = np.where(admissible, score, -np.inf)
+    best = np.argmax(score, axis=1)
+    none = ~np.any(admissible, axis=1)
+    best = np.where(none, np.argmax(left, axis=1), best)
+    v = v.copy()
+    v[idx] = cands[np.arange(idx.size), best]
+    cornered[idx] = none
+    return EscapeResult(v, acted, cornered)

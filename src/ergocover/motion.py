@@ -1,0 +1,259 @@
+"""Obstacle motion models (paper section 4C): where each obstacle centre is at time ``t``.
+
+Every model gives the centre ``c(t)`` and its velocity ``c'(t)`` and a bound on its speed (used
+by validation). Models that are defined by integration (the random walk) are precomputed on the
+simulation grid ``t_k = k dt`` and must be queried there.
+
+Models
+------
+``Static``           ``c(t) = c0``.
+``ConstantVelocity`` ``c(t) = c0 + v t``, reflected specularly at the walls.
+``Sinusoid``         ``c_i(t) = c0_i + A_i sin(2 pi t / P_i + phi_i)`` per axis (the authors'
+                     section-4C obstacles are of this form).
+``Waypoints``        Along the polyline ``c0, w_1, ..., w_k`` at constant speed; with
+                     ``loop`` it returns to ``c0`` and repeats, otherwise it stops at the end.
+``RandomWalk``       Constant speed, heading diffusing with rate ``turn`` (rad/sqrt(s) in 2-D),
+                     seeded, reflected at the walls (the paper's "random manner").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def _reflect(x: FloatArray, upper: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Fold unbounded coordinates into ``[0, L]`` (billiard); returns positions and signs."""
+    period = 2.0 * upper
+    y = np.mod(x, period)
+    back = y > upper
+    return np.where(back, period - y, y), np.where(back, -1.0, 1.0)
+
+
+class Motion:
+    """Base class: the centre and velocity of one obstacle."""
+
+    def position(self, t: float) -> FloatArray:
+        """Centre at time ``t``."""
+        raise NotImplementedError
+
+    def velocity(self, t: float) -> FloatArray:
+        """Velocity of the centre at time ``t``."""
+        raise NotImplementedError
+
+    @property
+    def max_speed(self) -> float:
+        """An upper bound on ``|c'(t)|``."""
+        raise NotImplementedError
+
+    @property
+    def moves(self) -> bool:
+        """Whether the centre ever moves."""
+        return self.max_speed > 0
+
+
+@dataclass(frozen=True)
+class Static(Motion):
+    """An obstacle that never moves."""
+
+    center: FloatArray
+
+    def position(self, t: float) -> FloatArray:
+        return np.asarray(self.center, dtype=float)
+
+    def velocity(self, t: float) -> FloatArray:
+        return np.zeros(len(self.center))
+
+    @property
+    def max_speed(self) -> float:
+        return 0.0
+
+
+@dataclass(frozen=True)
+class ConstantVelocity(Motion):
+    """Constant velocity, reflected at the walls of the box ``[0, upper]``."""
+
+    center: FloatArray
+    v: FloatArray
+    upper: FloatArray
+
+    def position(self, t: float) -> FloatArray:
+        return _reflect(np.asarray(self.center) + np.asarray(self.v) * t, self.upper)[0]
+
+    def velocity(self, t: float) -> FloatArray:
+        sign = _reflect(np.asarray(self.center) + np.asarray(self.v) * t, self.upper)[1]
+        return np.asarray(self.v) * sign
+
+    @property
+    def max_speed(self) -> float:
+        return float(np.linalg.norm(self.v))
+
+
+@dataclass(frozen=True)
+class Sinusoid(Motion):
+    """``c_i(t) = c0_i + A_i sin(2 pi t / P_i + phi_i)`` per axis."""
+
+    center: FloatArray
+    amplitude: FloatArray
+    period: FloatArray
+    phase: FloatArray
+
+    def position(self, t: float) -> FloatArray:
+        w = 2.0 * np.pi / np.asarray(self.period)
+        return np.asarray(self.center) + np.asarray(self.amplitude) * np.sin(w * t + self.phase)
+
+    def velocity(self, t: float) -> FloatArray:
+        w = 2.0 * np.pi / np.asarray(self.period)
+        return np.asarray(self.amplitude) * w * np.cos(w * t + self.phase)
+
+    @property
+    def max_speed(self) -> float:
+        return float(np.linalg.norm(np.asarray(self.amplitude) * 2.0 * np.pi / self.period))
+
+
+@dataclass(frozen=True)
+class Waypoints(Motion):
+    """Constant-speed travel along ``center -> points[0] -> ...``, looping if ``loop``."""
+
+    center: FloatArray
+    points: FloatArray
+    speed: float
+    loop: bool = True
+    _nodes: FloatArray = field(init=False, repr=False)
+    _cum: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        nodes = np.vstack([np.asarray(self.center, float), np.asarray(self.points, float)])
+        if self.loop:
+            nodes = np.vstack([nodes, nodes[:1]])
+        seg = np.linalg.norm(np.diff(nodes, axis=0), axis=1)
+        object.__setattr__(self, "_nodes", nodes)
+        object.__setattr__(self, "_cum", np.concatenate([[0.0], np.cumsum(seg)]))
+
+    def _locate(self, t: float) -> tuple[int, float, bool]:
+        total = float(self._cum[-1])
+        s = self.speed * t
+        if total == 0:
+            return 0, 0.0, False
+        if self.loop:
+            s = s % total
+        elif s >= total:
+            return len(self._cum) - 2, 1.0, False
+        i = int(np.searchsorted(self._cum, s, side="right") - 1)
+        i = min(max(i, 0), len(self._cum) - 2)
+        length = self._cum[i + 1] - self._cum[i]
+        frac = 0.0 if length == 0 else (s - self._cum[i]) / length
+        return i, float(frac), True
+
+    def position(self, t: float) -> FloatArray:
+        i, frac, _ = self._locate(t)
+        return self._nodes[i] + frac * (self._nodes[i + 1] - self._nodes[i])
+
+    def velocity(self, t: float) -> FloatArray:
+        i, _, moving = self._locate(t)
+        d = self._nodes[i + 1] - self._nodes[i]
+        n = np.linalg.norm(d)
+        if not moving or n == 0:
+            return np.zeros(self._nodes.shape[1])
+        return self.speed * d / n
+
+    @property
+    def max_speed(self) -> float:
+        return float(self.speed)
+
+
+@dataclass(frozen=True)
+class RandomWalk(Motion):
+    """A seeded random walk at constant speed, precomputed on the grid ``k dt``.
+
+    The heading is a unit vector perturbed each step by Gaussian noise of size
+    ``turn * sqrt(dt)`` and renormalised; the centre reflects at the walls of
+    ``[0, upper]``.
+    """
+
+    center: FloatArray
+    speed: float
+    turn: float
+    seed: int
+    dt: float
+    steps: int
+    upper: FloatArray
+    _pos: FloatArray = field(init=False, repr=False)
+    _vel: FloatArray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        rng = np.random.default_rng(self.seed)
+        n = len(self.center)
+        heading = rng.normal(size=n)
+        heading /= np.linalg.norm(heading)
+        pos = np.empty((self.steps + 2, n))
+        vel = np.empty((self.steps + 2, n))
+        x = np.asarray(self.center, float).copy()
+        noise = rng.normal(size=(self.steps + 2, n)) * (self.turn * np.sqrt(self.dt))
+        for k in range(self.steps + 2):
+            pos[k] = x
+            vel[k] = self.speed * heading
+            x = x + vel[k] * self.dt
+            out_lo, out_hi = x < 0, x > self.upper
+            x = np.where(out_lo, -x, np.where(out_hi, 2 * self.upper - x, x))
+            heading = np.where(out_lo | out_hi, -heading, heading)
+            heading = heading + noise[k]
+            heading /= np.linalg.norm(heading)
+        object.__setattr__(self, "_pos", pos)
+        object.__setattr__(self, "_vel", vel)
+
+    def _index(self, t: float) -> int:
+        return int(min(max(round(t / self.dt), 0), self.steps + 1))
+
+    def position(self, t: float) -> FloatArray:
+        return self._pos[self._index(t)]
+
+    def velocity(self, t: float) -> FloatArray:
+        return self._vel[self._index(t)]
+
+    @property
+    def max_speed(self) -> float:
+        return float(self.speed)
+
+
+@dataclass(frozen=True)
+class ObstacleMotion:
+    """The motions of all obstacles, queried as arrays ``(M, n)``."""
+
+    models: tuple[Motion, ...]
+    ndim: int
+
+    def centers(self, t: float) -> FloatArray:
+        """All centres at ``t``."""
+        if not self.models:
+            return np.zeros((0, self.ndim))
+        return np.array([m.position(t) for m in self.models], dtype=float)
+
+    def velocities(self, t: float) -> FloatArray:
+        """All centre velocities at ``t``."""
+        if not self.models:
+            return np.zeros((0, self.ndim))
+        return np.array([m.velocity(t) for m in self.models], dtype=float)
+
+    @property
+    def moving(self) -> bool:
+        """Whether any obstacle moves."""
+        return any(m.moves for m in self.models)
+
+    @property
+    def max_speeds(self) -> FloatArray:
+        """Speed bound per obstacle."""
+        return np.array([m.max_speed for m in self.models], dtype=float)
+
+    def path(self, times: Sequence[float]) -> FloatArray:
+        """Centres at several times, ``(T, M, n)``."""
+        return (
+            np.stack([self.centers(t) for t in times])
+            if len(times)
+            else np.zeros((0, len(self.models), self.ndim))
+        )
