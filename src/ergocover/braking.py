@@ -60,6 +60,12 @@ def max_safe_speed(distance: float, f_max: float, dt: float) -> float:
     return lo
 
 
+def stopping_time(speed: ArrayLike, f_max: float, dt: float) -> FloatArray:
+    """Time until an agent braking from ``speed`` is at rest (a multiple of ``dt``)."""
+    v = np.asarray(speed, dtype=float)
+    return np.asarray(dt * (np.floor(v / (f_max * dt)) + 1.0))
+
+
 def segment_safe(
     start: FloatArray,
     velocity: FloatArray,
@@ -68,8 +74,14 @@ def segment_safe(
     domain: Domain,
     centers: FloatArray,
     keepout: FloatArray,
+    obstacle_speeds: FloatArray | None = None,
 ) -> NDArray[np.bool_]:
-    """Whether the braking segment from ``start`` with ``velocity`` is clear, ``(N,)``."""
+    """Whether the braking segment from ``start`` with ``velocity`` is clear, ``(N,)``.
+
+    With ``obstacle_speeds`` (moving obstacles), each keep-out radius grows by the distance
+    the obstacle can cover until the agent is at rest (plus one step), so the segment is
+    clear of wherever the obstacle can be meanwhile.
+    """
     speed = np.sqrt(np.einsum("ni,ni->n", velocity, velocity))
     dist = braking_distance(speed, f_max, dt)
     vhat = velocity / np.where(speed > 0, speed, 1.0)[:, None]
@@ -86,17 +98,21 @@ def segment_safe(
         d = np.sqrt(np.einsum("nmi,nmi->nm", closest, closest))
         approaching = along < 0
         need = keepout[None, :] + np.where(approaching, _TOL, 0.0)
+        if obstacle_speeds is not None:
+            horizon = stopping_time(speed, f_max, dt) + dt
+            need = need + obstacle_speeds[None, :] * horizon[:, None]
         ok &= np.all(d >= need, axis=1)
     return ok
 
 
 @dataclass(frozen=True)
 class BrakingResult:
-    """Accelerations after the filter, and which agents it overrode."""
+    """Accelerations after the filter, and which agents it overrode or could not protect."""
 
     controls: FloatArray
     acted: NDArray[np.bool_]
     capped: NDArray[np.bool_]
+    cornered: NDArray[np.bool_]
 
 
 def braking_filter(
@@ -109,10 +125,14 @@ def braking_filter(
     domain: Domain,
     centers: FloatArray,
     keepout: FloatArray,
+    obstacle_speeds: FloatArray | None = None,
 ) -> BrakingResult:
     """Keep the braking invariant for one Euler step (see the module docstring).
 
-    ``controls`` must already satisfy ``|u| <= f_max``; the result does too.
+    ``controls`` must already satisfy ``|u| <= f_max``; the result does too. With moving
+    obstacles (``obstacle_speeds``) the keep-out radii grow as in :func:`segment_safe`; if
+    neither the proposal, the blend nor braking is then clear, a fixed fan of full-force
+    escape directions is tried, and an agent for which none is clear is reported cornered.
     """
     start = positions + velocities * dt
     v_next = velocities + controls * dt
@@ -121,14 +141,62 @@ def braking_filter(
     v_next = np.where(
         capped[:, None], v_next * (v_max / np.where(capped, speed, 1.0))[:, None], v_next
     )
-    ok = segment_safe(start, v_next, f_max, dt, domain, centers, keepout)
+    speeds = obstacle_speeds
+    ok = segment_safe(start, v_next, f_max, dt, domain, centers, keepout, speeds)
     acted = ~ok
+    cornered = np.zeros_like(ok)
     if np.all(ok):
-        return BrakingResult((v_next - velocities) / dt, acted, capped)
+        return BrakingResult((v_next - velocities) / dt, acted, capped, cornered)
     vs = np.sqrt(np.einsum("ni,ni->n", velocities, velocities))
     brake_speed = np.minimum(f_max * dt, vs)
     v_brake = velocities - (brake_speed / np.where(vs > 0, vs, 1.0))[:, None] * velocities
     v_mid = 0.5 * (v_next + v_brake)
-    mid_ok = segment_safe(start, v_mid, f_max, dt, domain, centers, keepout)
+    mid_ok = segment_safe(start, v_mid, f_max, dt, domain, centers, keepout, speeds)
     chosen = np.where(ok[:, None], v_next, np.where(mid_ok[:, None], v_mid, v_brake))
-    return BrakingResult((chosen - velocities) / dt, acted, capped)
+    if speeds is not None and np.any(speeds > 0):
+        brake_ok = segment_safe(start, v_brake, f_max, dt, domain, centers, keepout, speeds)
+        lost = ~(ok | mid_ok | brake_ok)
+        if np.any(lost):
+            chosen[lost], cornered[lost] = _escape(
+                start[lost],
+                velocities[lost],
+                v_next[lost],
+                f_max,
+                v_max,
+                dt,
+                domain,
+                centers,
+                keepout,
+                speeds,
+            )
+    return BrakingResult((chosen - velocities) / dt, acted, capped, cornered)
+
+
+def _escape(
+    start: FloatArray,
+    v: FloatArray,
+    v_prop: FloatArray,
+    f_max: float,
+    v_max: float,
+    dt: float,
+    domain: Domain,
+    centers: FloatArray,
+    keepout: FloatArray,
+    speeds: FloatArray,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Full-force escape among moving obstacles: the clear fan direction nearest the proposal."""
+    from ergocover.escape import escape_directions
+
+    fan = escape_directions(v.shape[1]) * (f_max * dt * (1 - 1e-12))
+    cands = v[:, None, :] + fan[None]
+    sp = np.linalg.norm(cands, axis=-1, keepdims=True)
+    cands = np.where(sp > v_max, cands * (v_max / np.maximum(sp, 1e-300)), cands)
+    b, k, n = cands.shape
+    flat = cands.reshape(-1, n)
+    starts = np.repeat(start, k, axis=0)
+    ok = segment_safe(starts, flat, f_max, dt, domain, centers, keepout, speeds).reshape(b, k)
+    q = starts[:, None, :] - centers[None]
+    gap = (np.linalg.norm(q, axis=-1) - keepout[None]).min(axis=1).reshape(b, k)
+    score = np.where(ok, np.einsum("bki,bi->bk", cands, v_prop), -np.inf)
+    best = np.where(ok.any(axis=1), np.argmax(score, axis=1), np.argmax(gap, axis=1))
+    return cands[np.arange(b), best], np.asarray(~ok.any(axis=1))

@@ -214,6 +214,25 @@ def random_free_positions(
     )
 
 
+def _check_free_space(
+    s: Scenario, domain: Domain, obstacles: ObstacleSet, res: tuple[int, ...]
+) -> None:
+    """The free space must hold at least one cell of the density grid."""
+    if not len(obstacles):
+        return
+    axes = domain.cell_centres(res)
+    mesh = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1)
+    free = np.ones(mesh.shape[0], dtype=bool)
+    for c, r in zip(obstacles.centers, obstacles.keepout):
+        free &= np.einsum("pi,pi->p", mesh - c, mesh - c) >= r * r
+    if not np.any(free):
+        raise ScenarioError(
+            f"{s.name}: the free space (outside every obstacle and its margin) is empty or "
+            f"smaller than one cell of the {s.target.resolution}-per-axis grid; shrink the "
+            "obstacles or refine target.resolution"
+        )
+
+
 def build_problem(s: Scenario) -> Problem:
     """Build the basis, the target coefficients, the obstacles, the controller and dynamics."""
     domain = Domain(tuple(s.domain.lengths))
@@ -226,7 +245,10 @@ def build_problem(s: Scenario) -> Problem:
         domain.ndim,
     )
     motion = build_motion(s, domain)
-    base_density = build_density(s.target.density, domain)
+    try:
+        base_density = build_density(s.target.density, domain)
+    except DensityError as err:
+        raise DensityError(f"{s.name}: target.density: {err}") from None
     moving = np.array([m.moves for m in motion.models], dtype=bool)
     if s.target.mask_obstacles and np.any(~moving):
         base_density = ObstacleMask(
@@ -236,6 +258,7 @@ def build_problem(s: Scenario) -> Problem:
     if masks_moving_obstacles(s) and np.any(moving):
         density = ObstacleMask(base_density, obstacles.centers[moving], obstacles.radii[moving])
     res = (s.target.resolution,) * domain.ndim
+    _check_free_space(s, domain, obstacles, res)
     grid = sample_grid(density, domain, res)
     if not np.any(grid > 0):
         raise DensityError(

@@ -21,6 +21,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from ergocover.errors import ScenarioError
 
 MAX_STEPS = 20_000_000
+MAX_MODES = 2**21
+MAX_GRID = 2**24
 
 
 class _Model(BaseModel):
@@ -439,6 +441,16 @@ def check_geometry(s: Scenario, source: str | None = None) -> None:
         problems.append(
             f"simulation: duration/dt = {steps} steps is above the cap of {MAX_STEPS}; "
             "set simulation.force: true if you mean it"
+        )
+    if s.basis.modes**n > MAX_MODES:
+        problems.append(
+            f"basis.modes = {s.basis.modes} gives {s.basis.modes**n} modes in {n}-D, above the "
+            f"cap of {MAX_MODES}; use fewer modes per axis"
+        )
+    if s.target.resolution**n > MAX_GRID:
+        problems.append(
+            f"target.resolution = {s.target.resolution} gives {s.target.resolution**n} grid "
+            f"cells in {n}-D, above the cap of {MAX_GRID}; use a coarser grid"
         )
     if s.target.resolution < s.basis.modes:
         problems.append(

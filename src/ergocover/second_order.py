@@ -56,6 +56,7 @@ class SecondOrderStats(ControllerStats):
 
     force_cuts: int = 0
     speed_caps: int = 0
+    cornered: int = 0
     tracking: int = 0
     max_request: float = 0.0
 
@@ -141,20 +142,48 @@ class SecondOrderController:
         self._tracked = None
 
     def tracking_control(
-        self, x: FloatArray, v: FloatArray, p: FloatArray, which: NDArray[np.int_]
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        p: FloatArray,
+        which: NDArray[np.int_],
+        centers: FloatArray | None = None,
+        obstacle_velocities: FloatArray | None = None,
     ) -> FloatArray:
-        """Eq. 30 with the speed scaling of eq. 31: ``K (s F - v) + D(s F) v``."""
+        """Eq. 30 with the speed scaling of eq. 31: ``K (s F - v) + d/dt (s F)``.
+
+        The reference ``s F_hat(x - c(t))`` changes along the motion as
+        ``D(s F_hat) (x' - c')``, so a moving obstacle adds ``-D_r(s F_hat) c'``.
+        """
         obs = self.obstacles
         assert obs is not None
-        r = x - obs.centers[which]
+        c = obs.centers if centers is None else centers
+        r = x - c[which]
         ref, dref = scaled_field(r, p, self.scaling, which)
-        return np.asarray(self.gain * (ref - v) + np.einsum("nij,nj->ni", dref, v))
+        rel = v if obstacle_velocities is None else v - obstacle_velocities[which]
+        return np.asarray(self.gain * (ref - v) + np.einsum("nij,nj->ni", dref, rel))
+
+    def add_agents(self, count: int) -> None:
+        """Make room for ``count`` agents appended to the end of the state arrays."""
+        if self._p is not None and self._tracked is not None:
+            n = self.basis.ndim
+            self._p = np.concatenate([self._p, np.zeros((count, n))])
+            self._tracked = np.concatenate([self._tracked, np.full(count, -1)])
+
+    def remove_agents(self, indices: ArrayLike) -> None:
+        """Drop the per-agent state of the agents at ``indices`` (positions in the arrays)."""
+        if self._p is not None and self._tracked is not None:
+            keep = np.ones(self._p.shape[0], dtype=bool)
+            keep[np.asarray(indices, dtype=int)] = False
+            self._p = self._p[keep]
+            self._tracked = self._tracked[keep]
 
     def step(
         self,
         positions: ArrayLike,
         velocities: ArrayLike,
         obstacle_centers: ArrayLike | None = None,
+        obstacle_velocities: ArrayLike | None = None,
     ) -> FloatArray:
         """Advance the metric one period and return accelerations ``(N, n)``, ``|u| <= F_max``.
 
@@ -162,8 +191,9 @@ class SecondOrderController:
         ----------
         positions, velocities
             Measured state ``(N, n)`` each.
-        obstacle_centers
-            Current obstacle centres; defaults to the static ones.
+        obstacle_centers, obstacle_velocities
+            Current obstacle centres and their velocities (moving obstacles); default to the
+            static centres at rest.
         """
         x = np.asarray(positions, dtype=float)
         v = np.asarray(velocities, dtype=float)
@@ -178,6 +208,7 @@ class SecondOrderController:
         obs = self.obstacles
         assert obs is not None
         centers = obs.centers if obstacle_centers is None else np.asarray(obstacle_centers, float)
+        ovel = None if obstacle_velocities is None else np.asarray(obstacle_velocities, float)
         tables = self.basis.tables(x)
         self.metric.accumulate(self.basis.sum_f(tables), x.shape[0], self.dt)
         b = self.basis.contract_gradient(self.metric.weighted_S(), tables)
@@ -200,7 +231,9 @@ class SecondOrderController:
             self._tracked = np.where(near, which, -1)
             if np.any(near):
                 idx = np.flatnonzero(near)
-                track = self.tracking_control(x[idx], v[idx], self._p[idx], which[idx])
+                track = self.tracking_control(
+                    x[idx], v[idx], self._p[idx], which[idx], centers, ovel
+                )
                 u[idx] = track
                 self.stats.tracking += int(idx.size)
 
@@ -220,7 +253,9 @@ class SecondOrderController:
             self.basis.domain,
             keep_centers,
             obs.keepout if self.avoidance else obs.keepout[:0],
+            None if (ovel is None or not self.avoidance) else np.linalg.norm(ovel, axis=1),
         )
+        self.stats.cornered += int(res.cornered.sum())
         self.stats.filter_acted += int(res.acted.sum())
         self.stats.speed_caps += int(res.capped.sum())
         return clip_to_bound(res.controls, self.f_max)
