@@ -141,6 +141,11 @@ class Simulation:
         self.stuck_events = 0
         self.cornered = 0
         self.wall = 0.0
+        self._window = max(1, int(round(sim.stuck_window / self.dt)))
+        self._events: dict[int, list[Any]] = {e.step: [] for e in problem.events}
+        for e in problem.events:
+            self._events[e.step].append(e)
+        self._apply_events(0)
         c0 = self._centers(0.0)
         self.positions[0] = self.x
         if self.second:
@@ -152,10 +157,6 @@ class Simulation:
         x0 = self.x[self.active]
         self.outside = int((~problem.domain.contains(x0)).sum())
         self.max_speed = float(np.sqrt(np.einsum("ni,ni->n", self.v, self.v).max(initial=0.0)))
-        self._window = max(1, int(round(sim.stuck_window / self.dt)))
-        self._events = {e.step: [] for e in problem.events}  # type: dict[int, list[Any]]
-        for e in problem.events:
-            self._events[e.step].append(e)
 
     # ------------------------------------------------------------------ helpers
     def _centers(self, t: float) -> FloatArray:
@@ -227,8 +228,6 @@ class Simulation:
                     break
                 i = self.done
                 t = i * dt
-                if i in self._events:
-                    self._apply_events(i)
                 if remask and i % remask_every == 0 and i > 0:
                     self._remask(t)
                 ids = np.flatnonzero(self.active)
@@ -258,6 +257,8 @@ class Simulation:
                 self.x[ids] = x
                 self.done = i + 1
                 self.u_sum[ids] += u
+                if self.done in self._events:
+                    self._apply_events(self.done)
                 un = float(np.einsum("ni,ni->n", u, u).max(initial=0.0))
                 if un > self.max_u2:
                     self.max_u2 = un

@@ -125,6 +125,7 @@ def phi_from_trajectory(
     mu_arr = np.asarray(mu, dtype=float)
     steps = x.shape[0] - 1
     mask = np.ones(x.shape[:2], dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    x = np.where(mask[..., None], x, 0.0)  # inactive samples may be NaN
     f = basis.evaluate(x[:-1].reshape(-1, basis.ndim)).reshape((steps, x.shape[1], -1))
     per_step = np.einsum("snk,sn->sk", f, mask[:-1].astype(float)) * dt
     sums = np.cumsum(per_step, axis=0)

@@ -1,0 +1,64 @@
+"""Agents that fail or join mid-run: the metric stays consistent with its definition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import ergocover
+from ergocover.api import prepare
+from ergocover.engine import Simulation, phi_at
+from ergocover.metric import phi_from_trajectory
+
+
+@pytest.fixture(scope="module")
+def failure() -> tuple[ergocover.Result, object]:
+    problem = prepare("agent-failure")
+    sim = Simulation(problem)
+    sim.run()
+    return sim.result(), problem
+
+
+def test_active_mask_and_positions(failure) -> None:  # type: ignore[no-untyped-def]
+    res, _ = failure
+    act = res.agent_active
+    assert act is not None and act.shape == (6001, 5)
+    assert act[:2000].sum(axis=1).tolist() == [4] * 2000
+    assert act[2000:4000].sum(axis=1).tolist() == [2] * 2000
+    assert act[4000:].sum(axis=1).tolist() == [3] * 2001
+    assert not act[2000:, 0].any() and not act[2000:, 1].any()
+    assert act[4000:, 4].all() and not act[:4000, 4].any()
+    # failed agents stop where they failed; the new agent does not exist before it joins
+    assert np.all(res.positions[2000:, 0] == res.positions[2000, 0])
+    assert np.all(np.isnan(res.positions[:4000, 4]))
+    assert np.all(np.isfinite(res.positions[4000:, 4]))
+    assert res.summary["samples_inside_obstacles"] == 0
+
+
+def test_metric_matches_direct_recomputation(failure) -> None:  # type: ignore[no-untyped-def]
+    res, problem = failure
+    direct = phi_from_trajectory(
+        problem.basis, problem.mu, res.positions, 0.001, active=res.agent_active
+    )
+    np.testing.assert_allclose(res.phi[1:], direct, rtol=1e-9, atol=1e-15)
+
+
+def test_phi_recovers_after_each_event(failure) -> None:  # type: ignore[no-untyped-def]
+    res, _ = failure
+    for t_event, t_after in ((2.0, 4.0), (4.0, 6.0)):
+        assert phi_at(res.t, res.phi, t_after) < phi_at(res.t, res.phi, t_event)
+    assert res.phi[-1] < phi_at(res.t, res.phi, 0.6) / 5
+
+
+def test_online_add_remove_second_order() -> None:
+    problem = prepare("paper-fig7", ["simulation.duration=0.05"])
+    ctrl = problem.controller
+    x = problem.initial_positions
+    v = np.zeros_like(x)
+    ctrl.step(x, v)
+    ctrl.remove_agents([1])
+    u = ctrl.step(np.delete(x, 1, axis=0), np.delete(v, 1, axis=0))
+    assert u.shape == (3, 2)
+    ctrl.add_agents(2)
+    u = ctrl.step(np.vstack([np.delete(x, 1, axis=0), [[0.9, 0.9], [0.9, 0.1]]]), np.zeros((5, 2)))
+    assert u.shape == (5, 2) and np.all(np.linalg.norm(u, axis=1) <= 100.0)

@@ -1,0 +1,104 @@
+"""Obstacle motion models: positions and velocities match their definitions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ergocover.motion import (
+    ConstantVelocity,
+    ObstacleMotion,
+    RandomWalk,
+    Sinusoid,
+    Static,
+    Waypoints,
+)
+
+UPPER = np.array([1.0, 1.0])
+
+
+def fd_velocity(m, t: float, h: float = 1e-6) -> np.ndarray:  # type: ignore[no-untyped-def]
+    return (m.position(t + h) - m.position(t - h)) / (2 * h)
+
+
+def test_static() -> None:
+    m = Static(np.array([0.3, 0.4]))
+    assert np.array_equal(m.position(12.3), [0.3, 0.4])
+    assert np.array_equal(m.velocity(1.0), [0.0, 0.0])
+    assert not m.moves and m.max_speed == 0
+
+
+def test_sinusoid_matches_the_authors_o1() -> None:
+    m = Sinusoid(
+        np.array([0.5, 0.5]), np.array([0.1, 0.2]), np.array([3.0, 1.0]), np.array([np.pi / 2, 0.0])
+    )
+    for t in np.linspace(0, 5, 23):
+        expected = [0.5 + 0.1 * np.cos(2 * np.pi * t / 3), 0.5 + 0.2 * np.sin(2 * np.pi * t)]
+        np.testing.assert_allclose(m.position(t), expected, atol=1e-15)
+        np.testing.assert_allclose(m.velocity(t), fd_velocity(m, t), atol=1e-7)
+        assert np.linalg.norm(m.velocity(t)) <= m.max_speed + 1e-12
+
+
+def test_constant_velocity_reflects_at_walls() -> None:
+    m = ConstantVelocity(np.array([0.5, 0.5]), np.array([0.3, -0.1]), UPPER)
+    np.testing.assert_allclose(m.position(1.0), [0.8, 0.4])
+    np.testing.assert_allclose(m.position(2.0), [0.9, 0.3])  # bounced off x = 1 at t = 5/3
+    np.testing.assert_allclose(m.velocity(2.0), [-0.3, -0.1])
+    for t in np.linspace(0, 40, 101):
+        p = m.position(t)
+        assert np.all((p >= 0) & (p <= 1))
+    for t in [0.3, 2.0, 7.1]:
+        np.testing.assert_allclose(m.velocity(t), fd_velocity(m, t), atol=1e-7)
+
+
+def test_waypoints_constant_speed_and_loop() -> None:
+    m = Waypoints(np.array([0.2, 0.2]), np.array([[0.8, 0.2], [0.8, 0.8]]), speed=0.6)
+    np.testing.assert_allclose(m.position(0.5), [0.5, 0.2])
+    np.testing.assert_allclose(m.position(1.5), [0.8, 0.5])
+    np.testing.assert_allclose(m.velocity(1.5), [0.0, 0.6])
+    total = 0.6 + 0.6 + np.hypot(0.6, 0.6)
+    np.testing.assert_allclose(m.position(total / 0.6 + 0.5), m.position(0.5), atol=1e-12)
+    once = Waypoints(np.array([0.2, 0.2]), np.array([[0.8, 0.2]]), speed=0.6, loop=False)
+    np.testing.assert_allclose(once.position(5.0), [0.8, 0.2])
+    np.testing.assert_allclose(once.velocity(5.0), [0.0, 0.0])
+
+
+def test_random_walk_reproducible_bounded_and_inside() -> None:
+    kw = dict(center=np.array([0.5, 0.5]), speed=1.5, turn=4.0, dt=0.001, steps=5000, upper=UPPER)
+    a = RandomWalk(seed=3, **kw)  # type: ignore[arg-type]
+    b = RandomWalk(seed=3, **kw)  # type: ignore[arg-type]
+    c = RandomWalk(seed=4, **kw)  # type: ignore[arg-type]
+    ts = np.arange(0, 5001) * 0.001
+    pa = np.array([a.position(t) for t in ts])
+    assert np.array_equal(pa, np.array([b.position(t) for t in ts]))
+    assert not np.array_equal(pa, np.array([c.position(t) for t in ts]))
+    assert np.all((pa >= 0) & (pa <= 1))
+    steps = np.linalg.norm(np.diff(pa, axis=0), axis=1)
+    assert steps.max() <= 1.5 * 0.001 * (1 + 1e-12)
+    speeds = np.linalg.norm([a.velocity(t) for t in ts], axis=1)
+    np.testing.assert_allclose(speeds, 1.5)
+    # it really wanders: it covers more than a small patch
+    assert np.ptp(pa[:, 0]) > 0.3 or np.ptp(pa[:, 1]) > 0.3
+
+
+def test_obstacle_motion_arrays() -> None:
+    om = ObstacleMotion(
+        (
+            Static(np.array([0.1, 0.1])),
+            ConstantVelocity(np.array([0.5, 0.5]), np.array([0.1, 0.0]), UPPER),
+        ),
+        2,
+    )
+    assert om.moving
+    np.testing.assert_allclose(om.centers(1.0), [[0.1, 0.1], [0.6, 0.5]])
+    np.testing.assert_allclose(om.velocities(1.0), [[0, 0], [0.1, 0]])
+    assert om.path([0.0, 1.0]).shape == (2, 2, 2)
+    np.testing.assert_allclose(om.max_speeds, [0.0, 0.1])
+
+
+@pytest.mark.parametrize("t", [0.0, 0.7, 2.2])
+def test_sinusoid_3d(t: float) -> None:
+    m = Sinusoid(
+        np.array([0.5, 0.5, 0.5]), np.array([0.1, 0.0, 0.2]), np.array([1.0, 1.0, 2.0]), np.zeros(3)
+    )
+    np.testing.assert_allclose(m.velocity(t), fd_velocity(m, t), atol=1e-7)
