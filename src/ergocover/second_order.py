@@ -61,11 +61,33 @@ class SecondOrderStats(ControllerStats):
     max_request: float = 0.0
 
 
-def ergodic_force(b: FloatArray, v: FloatArray, f_max: float, damping: float) -> FloatArray:
-    """Eq. 21, ``-F_max (c v + B)/|c v + B|``; zero where ``c v + B = 0`` (no information)."""
+def ergodic_force(
+    b: FloatArray,
+    v: FloatArray,
+    f_max: float,
+    damping: float,
+    positions: FloatArray | None = None,
+    centre: FloatArray | None = None,
+) -> FloatArray:
+    """Eq. 21, ``-F_max (c v + B)/|c v + B|``, deterministic where ``c v + B = 0``.
+
+    ``B`` vanishes on the walls' corners (the Neumann basis has no normal gradient there), so an
+    agent at rest in a corner gets no information. There the force points from ``positions``
+    to the domain ``centre`` (if given), else it is zero.
+    """
     w = damping * v + b
     norm = np.sqrt(np.einsum("ni,ni->n", w, w))
-    return np.asarray(-f_max * w / np.where(norm > 0, norm, np.inf)[:, None])
+    u = -f_max * w / np.where(norm > 0, norm, np.inf)[:, None]
+    zero = ~(norm > 0)
+    if positions is not None and centre is not None and np.any(zero):
+        d = centre - positions
+        dn = np.sqrt(np.einsum("ni,ni->n", d, d))
+        n = positions.shape[1]
+        inward = np.where(
+            (dn > 0)[:, None], d / np.where(dn > 0, dn, 1.0)[:, None], np.ones(n) / np.sqrt(n)
+        )
+        u = np.where(zero[:, None], f_max * inward, u)
+    return np.asarray(u)
 
 
 @dataclass
@@ -213,7 +235,9 @@ class SecondOrderController:
         self.metric.accumulate(self.basis.sum_f(tables), x.shape[0], self.dt)
         b = self.basis.contract_gradient(self.metric.weighted_S(), tables)
         self.stats.steps += 1
-        u = ergodic_force(b, v, self.f_max, self.damping)
+        u = ergodic_force(b, v, self.f_max, self.damping, x, 0.5 * self.basis.domain.upper)
+        w = self.damping * v + b
+        self.stats.fallback += int((~(np.einsum("ni,ni->n", w, w) > 0)).sum())
 
         if self.avoidance and len(obs):
             if self._p is None or self._p.shape != x.shape:
