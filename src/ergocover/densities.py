@@ -173,6 +173,14 @@ class Sum(Density):
     terms: tuple[Density, ...]
     weights: tuple[float, ...] = field(default=())
 
+    def __post_init__(self) -> None:
+        if self.weights and len(self.weights) != len(self.terms):
+            raise DensityError(
+                f"sum density: {len(self.weights)} weights for {len(self.terms)} terms"
+            )
+        if any(not np.isfinite(w) or w < 0 for w in self.weights):
+            raise DensityError(f"sum density: weights must be finite and >= 0, got {self.weights}")
+
     def evaluate(self, points: FloatArray) -> FloatArray:
         weights = self.weights or (1.0,) * len(self.terms)
         out = np.zeros(np.asarray(points).shape[0])
