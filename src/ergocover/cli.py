@@ -104,6 +104,14 @@ def run(
     ] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite an existing result.")] = False,
     plots: Annotated[bool, typer.Option(help="Write snapshots.png and metric.png.")] = True,
+    animate_: Annotated[
+        bool,
+        typer.Option(
+            "--animate",
+            help="Also write animation.mp4 (or animation.gif without the video extra), "
+            "with the defaults of `ergocover animate`.",
+        ),
+    ] = False,
 ) -> None:
     """Run a scenario and write result.npz, scenario.yaml, summary.json and the figures.
 
@@ -127,6 +135,13 @@ def run(
         from ergocover.plotting import plot_all
 
         plot_all(result, folder, tuple(problem.scenario.domain.lengths))
+    if animate_:
+        from ergocover.animation import render_animation
+
+        lengths = tuple(problem.scenario.domain.lengths)
+        info = _guard(lambda: render_animation(result, folder, lengths))
+        if not quiet:
+            typer.echo(info.line())
     s = result.summary
     if not quiet:
         clear = s["min_clearance"]
@@ -202,6 +217,41 @@ def summary(folder: Annotated[Path, typer.Argument(help="A result folder.")]) ->
     if not path.exists():
         _fail(f"{folder}: no summary.json")
     typer.echo(json.dumps(json.loads(path.read_text()), indent=2))
+
+
+@app.command()
+def animate(
+    folder: Annotated[Path, typer.Argument(help="A folder written by `ergocover run`.")],
+    fps: Annotated[float, typer.Option(help="Frames per second of the video.")] = 20.0,
+    duration: Annotated[
+        float, typer.Option(help="Video length in seconds (frames = fps x duration).")
+    ] = 10.0,
+    trail: Annotated[
+        float, typer.Option(help="Length of the agents' fading trails, in simulated seconds.")
+    ] = 0.5,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="Output file [default: DIR/animation.mp4 or .gif]."),
+    ] = None,
+    format_: Annotated[
+        str | None,
+        typer.Option(
+            "--format",
+            help="mp4 (needs `pip install ergocover[video]`) or gif "
+            "[default: mp4 if the video extra is installed, else gif].",
+        ),
+    ] = None,
+) -> None:
+    """Render a saved result as animation.mp4 (H.264) or animation.gif.
+
+    Prints one line: the file, its frame count and size, and the render time.
+    """
+    from ergocover.animation import animate_folder
+
+    info = _guard(
+        lambda: animate_folder(folder, out, fps=fps, duration=duration, trail=trail, fmt=format_)
+    )
+    typer.echo(info.line())
 
 
 def main() -> None:
