@@ -112,25 +112,62 @@ def run(
             "with the defaults of `ergocover animate`.",
         ),
     ] = False,
+    resume: Annotated[
+        Path | None,
+        typer.Option(
+            "--resume",
+            help="Continue the interrupted run in this folder from its checkpoint.npz (the "
+            "result equals an uninterrupted run bit for bit); SCENARIO is then ignored.",
+        ),
+    ] = None,
 ) -> None:
     """Run a scenario and write result.npz, scenario.yaml, summary.json and the figures.
 
-    Exit codes: 0 done, 1 interrupted (a partial result is written, complete=false),
-    2 bad input.
+    Long runs write checkpoint.npz every simulation.checkpoint_every steps. SIGINT or SIGTERM
+    stops the run after the current step, writes a valid partial result (summary.json says
+    "complete": false) and a checkpoint; `ergocover run --resume DIR` continues it.
+
+    Exit codes: 0 done, 1 interrupted (partial result written), 2 bad input.
     """
     from ergocover.api import prepare
-    from ergocover.engine import simulate
-    from ergocover.results import prepare_output_dir, save_result
+    from ergocover.engine import Simulation
+    from ergocover.results import (
+        CHECKPOINT,
+        load_checkpoint,
+        prepare_output_dir,
+        save_checkpoint,
+        save_result,
+    )
 
-    problem = _guard(lambda: prepare(scenario, set_ or [], seed))
+    if resume is not None:
+        folder = resume
+        state = _guard(lambda: load_checkpoint(folder))
+        problem = _guard(lambda: prepare(folder / "scenario.yaml"))
+        sim = _guard(lambda: Simulation.from_state(problem, state))
+    else:
+        problem = _guard(lambda: prepare(scenario, set_ or [], seed))
+        folder = out if out is not None else Path("out") / Path(problem.scenario.name).stem
+        _guard(lambda: prepare_output_dir(folder, force))
+        sim = Simulation(problem)
+        # the resolved scenario goes first, so that a checkpoint can always be resumed
+        _guard(lambda: save_result(sim.result(), folder, force=True))
     name = problem.scenario.name
-    folder = out if out is not None else Path("out") / Path(name).stem
-    _guard(lambda: prepare_output_dir(folder, force))
     progress = _Progress(not quiet)
+    every = problem.scenario.simulation.checkpoint_every
     with _stop_on_signals() as flag:
-        result = simulate(problem, progress=progress, stop=flag)
+        complete = sim.run(
+            progress=progress,
+            stop=flag,
+            checkpoint=lambda st: _guard(lambda: save_checkpoint(folder, st)),
+            checkpoint_every=every,
+        )
     progress.close()
+    result = sim.result()
     _guard(lambda: save_result(result, folder, force=True))
+    if complete:
+        (folder / CHECKPOINT).unlink(missing_ok=True)
+    else:
+        _guard(lambda: save_checkpoint(folder, sim.state()))
     if plots:
         from ergocover.plotting import plot_all
 
@@ -153,7 +190,9 @@ def run(
         )
     if not s["complete"]:
         typer.echo(
-            f"interrupted after {s['steps_completed']} steps; partial result in {folder}", err=True
+            f"interrupted after {s['steps_completed']} steps; partial result in {folder}; "
+            f"continue with: ergocover run --resume {folder}",
+            err=True,
         )
         raise typer.Exit(1)
 

@@ -178,3 +178,32 @@ def load_result(path: Path) -> Result:
     fields: dict[str, Any] = {k: arrays[k] for k in ARRAY_KEYS}
     fields.update({k: arrays.get(k) for k in OPTIONAL_KEYS})
     return Result(**fields, summary=summary, scenario_yaml=scen)
+
+
+CHECKPOINT = "checkpoint.npz"
+
+
+def save_checkpoint(folder: Path, state: dict[str, Any]) -> Path:
+    """Write the engine state to ``folder/checkpoint.npz`` atomically."""
+    path = Path(folder) / CHECKPOINT
+    arrays = {k: np.asarray(v) for k, v in state.items()}
+    try:
+        atomic_write(path, lambda fh: np.savez(fh, **arrays))
+    except OSError as err:
+        raise OutputError(f"{path}: writing the checkpoint failed ({err})") from None
+    return path
+
+
+def load_checkpoint(folder: Path) -> dict[str, Any]:
+    """Read ``folder/checkpoint.npz`` (written by an interrupted or long run)."""
+    path = Path(folder) / CHECKPOINT
+    if not path.exists():
+        raise OutputError(
+            f"{folder}: no {CHECKPOINT} to resume from (the run finished, or was never started "
+            "with `ergocover run --out`)"
+        )
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {k: data[k] for k in data.files}
+    except (OSError, ValueError) as err:
+        raise OutputError(f"{path}: cannot be read ({err})") from None
