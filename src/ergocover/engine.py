@@ -142,6 +142,9 @@ class Simulation:
         self.cornered = 0
         self.wall = 0.0
         self._window = max(1, int(round(sim.stuck_window / self.dt)))
+        self._block = 64
+        self._nbuf = 0
+        self._last_block_clearance = np.zeros(0)
         self._events: dict[int, list[Any]] = {e.step: [] for e in problem.events}
         for e in problem.events:
             self._events[e.step].append(e)
@@ -214,13 +217,25 @@ class Simulation:
         dt = self.dt
         ctrl = self.ctrl
         dyn = p.dynamics
-        upper = p.domain.upper
         radii = p.obstacles.radii
-        has_obs = radii.size > 0
         remask = p.moving and masks_moving_obstacles(p.scenario)
         remask_every = p.scenario.target.remask_every
         stuck_r2 = p.scenario.simulation.stuck_radius**2
-        rec = self.rec
+        rec = self.rec.tolist()
+        moving = p.moving
+        motion = p.motion
+        second = self.second
+        window = self._window
+        # without events every agent is active all the time: skip the index gathers
+        everyone = not self._events
+        block = self._block
+        n_agents, ndim = self.x.shape
+        bx = self._bx = np.empty((block, n_agents, ndim))
+        bu = self._bu = np.empty((block, n_agents, ndim))
+        bv = self._bv = np.empty((block, n_agents, ndim)) if second else bx[:0]
+        bc = self._bc = np.empty((block, radii.size, ndim)) if moving else bx[:0]
+        brec = self._brec = np.empty(block, dtype=np.int64)
+        self._nbuf = 0
         t_start = time.perf_counter()
         try:
             while self.done < self.steps:
@@ -230,78 +245,151 @@ class Simulation:
                 t = i * dt
                 if remask and i % remask_every == 0 and i > 0:
                     self._remask(t)
-                ids = np.flatnonzero(self.active)
-                x = self.x[ids]
-                c_now = self._centers(t)
-                c_next = self._centers(t + dt) if p.moving else c_now
-                if self.second:
+                if everyone:
+                    x = self.x
+                    v = self.v
+                else:
+                    ids = np.flatnonzero(self.active)
+                    x = self.x[ids]
                     v = self.v[ids]
-                    if p.moving:
-                        assert p.motion is not None
+                if moving:
+                    assert motion is not None
+                    c_now = motion.centers(t)
+                    c_next = motion.centers(t + dt)
+                else:
+                    c_now = c_next = p.obstacles.centers
+                if second:
+                    if moving:
+                        assert motion is not None
                         u = ctrl.step(
-                            x, v, obstacle_centers=c_now, obstacle_velocities=p.motion.velocities(t)
+                            x, v, obstacle_centers=c_now, obstacle_velocities=motion.velocities(t)
                         )
                     else:
                         u = ctrl.step(x, v)
                     x, v = dyn.step(x, v, u, dt)
-                    self.v[ids] = v
-                    sp = float(np.einsum("ni,ni->n", v, v).max(initial=0.0))
-                    if sp > self.max_speed * self.max_speed:
-                        self.max_speed = float(np.sqrt(sp))
                 else:
-                    if p.moving:
+                    if moving:
                         u = ctrl.step(x, obstacle_centers=c_now, next_centers=c_next)
                     else:
                         u = ctrl.step(x)
                     x = dyn.step(x, u, dt)
-                self.x[ids] = x
-                self.done = i + 1
-                self.u_sum[ids] += u
-                if self.done in self._events:
-                    self._apply_events(self.done)
-                un = float(np.einsum("ni,ni->n", u, u).max(initial=0.0))
-                if un > self.max_u2:
-                    self.max_u2 = un
-                cmin = float("inf")
-                if has_obs and ids.size:
-                    c = clearance_matrix(x, c_next, radii)
-                    cmin = float(c.min())
-                    if cmin < self.min_clear:
-                        self.min_clear = cmin
-                    if cmin < 0:
-                        self.inside += int((c.min(axis=1) < 0).sum())
-                if np.any(x < 0) or np.any(x > upper):
-                    self.outside += int((~np.all((x >= 0) & (x <= upper), axis=1)).sum())
-                if self.done % self._window == 0:
+                if everyone:
+                    self.x = x
+                    if second:
+                        self.v = v
+                    self.u_sum += u
+                else:
+                    self.x[ids] = x
+                    if second:
+                        self.v[ids] = v
+                    self.u_sum[ids] += u
+                self.done = done = i + 1
+                k = self.k
+                recorded = done == rec[k]
+                if everyone:
+                    if recorded:
+                        self._record(k, float("nan"), c_next, rec[k] - rec[k - 1])
+                        self.k = k + 1
+                    # safety bookkeeping in blocks of steps: one vectorised check per block
+                    j = self._nbuf
+                    bx[j] = x
+                    bu[j] = u
+                    if second:
+                        bv[j] = v
+                    if moving:
+                        bc[j] = c_next
+                    brec[j] = k if recorded else -1
+                    self._nbuf = j + 1
+                    if j + 1 == block:
+                        self._flush()  # also fills in the clearance of the records above
+                else:
+                    cmin = self._check_step(x, u, v if second else None, c_next)
+                    if done in self._events:
+                        self._apply_events(done)
+                    if recorded:
+                        self._record(k, cmin, c_next, rec[k] - rec[k - 1])
+                        self.k = k + 1
+                if done % window == 0:
                     moved = self.x - self.anchor
                     still = self.active & (np.einsum("ni,ni->n", moved, moved) < stuck_r2)
                     self.stuck_events += int(still.sum())
                     self.anchor = self.x.copy()
-                k = self.k
-                if self.done == rec[k]:
-                    self._record(k, cmin, c_next, rec[k] - rec[k - 1])
-                    self.k += 1
-                if progress is not None and self.done % progress_every == 0:
-                    progress(self.done, self.steps, self.done * dt, ctrl.phi)
+                if progress is not None and done % progress_every == 0:
+                    progress(done, self.steps, done * dt, ctrl.phi)
                 if (
                     checkpoint is not None
                     and checkpoint_every
-                    and (self.done % checkpoint_every == 0 and self.done < self.steps)
+                    and (done % checkpoint_every == 0 and done < self.steps)
                 ):
+                    self._flush()
                     self.wall += time.perf_counter() - t_start
                     t_start = time.perf_counter()
                     checkpoint(self.state())
         except KeyboardInterrupt:
             pass
+        finally:
+            self._flush()
         self.wall += time.perf_counter() - t_start
         return self.done == self.steps
+
+    def _check_step(
+        self, x: FloatArray, u: FloatArray, v: FloatArray | None, centers: FloatArray
+    ) -> float:
+        """Safety and bound bookkeeping of one step; returns its minimum clearance."""
+        self._check_block(x[None], u[None], None if v is None else v[None], centers[None])
+        return float(self._last_block_clearance[0])
+
+    def _flush(self) -> None:
+        """Check the buffered steps of the current block (see :meth:`_check_block`)."""
+        j = self._nbuf
+        if j == 0:
+            return
+        self._nbuf = 0
+        centers = self._bc[:j] if self.problem.moving else self.problem.obstacles.centers[None]
+        self._check_block(
+            self._bx[:j], self._bu[:j], self._bv[:j] if self.second else None, centers
+        )
+        rec = self._brec[:j]
+        sel = rec >= 0
+        self.clear[rec[sel]] = self._last_block_clearance[sel]
+
+    def _check_block(
+        self, x: FloatArray, u: FloatArray, v: FloatArray | None, centers: FloatArray
+    ) -> None:
+        """Clearance, samples inside obstacles / outside the domain, largest control and speed.
+
+        ``x``, ``u``, ``v`` have shape ``(T, N, n)`` for ``T`` steps and ``centers`` ``(T or 1,
+        M, n)``. Computed from the positions alone, independently of the controller.
+        """
+        radii = self.problem.obstacles.radii
+        upper = self.problem.domain.upper
+        if u.size:
+            self.max_u2 = max(self.max_u2, float(np.einsum("tni,tni->tn", u, u).max()))
+        if v is not None and v.size:
+            speed2 = float(np.einsum("tni,tni->tn", v, v).max())
+            self.max_speed = max(self.max_speed, float(np.sqrt(speed2)))
+        out = (x < 0.0) | (x > upper)
+        if out.any():
+            self.outside += int(out.any(axis=2).sum())
+        if radii.size and x.shape[1]:
+            diff = x[:, :, None, :] - centers[:, None, :, :]
+            d2 = np.einsum("tnmi,tnmi->tnm", diff, diff)
+            per_step = (np.sqrt(d2.min(axis=1)) - radii).min(axis=1)
+            self.min_clear = min(self.min_clear, float(per_step.min()))
+            if per_step.min() < 0:
+                self.inside += int((d2 < radii * radii).any(axis=2).sum())
+            self._last_block_clearance = per_step
+        else:
+            self._last_block_clearance = np.full(x.shape[0], np.inf)
 
     def _record(self, k: int, cmin: float, centers: FloatArray, span: int) -> None:
         self.positions[k] = self.x
         if self.second:
             self.velocities[k] = self.v
-        # mean control per agent over the interval (agents count the steps they were active)
-        self.controls[k - 1] = np.where(self.active[:, None], self.u_sum / span, np.nan)
+        # mean control per agent over the interval; NaN for agents inactive at its end
+        np.divide(self.u_sum, span, out=self.controls[k - 1])
+        if not self.active.all():
+            self.controls[k - 1][~self.active] = np.nan
         self.u_sum[...] = 0.0
         self.phi[k] = self.ctrl.phi
         self.clear[k] = cmin

@@ -45,6 +45,8 @@ class ErgodicMetric:
         self.trajectory_sum = np.zeros(basis.shape)
         self.agent_time = 0.0
         self.time = 0.0
+        self._phi_buf: FloatArray | None = None
+        self._lam_flat = basis.lambdas.reshape(-1)
 
     def set_target(self, mu: ArrayLike) -> None:
         """Replace ``mu_k`` (e.g. re-masked around moving obstacles); the sums are kept."""
@@ -84,8 +86,13 @@ class ErgodicMetric:
         """``phi(t) = sum_k Lambda_k (c_k - mu_k)^2`` (eq. 2); NaN at ``t = 0``."""
         if self.agent_time <= 0.0:
             return float("nan")
-        s = self.trajectory_sum / self.agent_time - self.mu
-        return float(np.vdot(self.basis.lambdas, s * s))
+        buf = self._phi_buf
+        if buf is None or buf.shape != self.trajectory_sum.shape:
+            buf = self._phi_buf = np.empty_like(self.trajectory_sum)
+        np.divide(self.trajectory_sum, self.agent_time, out=buf)
+        np.subtract(buf, self.mu, out=buf)
+        np.multiply(buf, buf, out=buf)
+        return float(np.dot(self._lam_flat, buf.reshape(-1)))
 
     def state(self) -> dict[str, object]:
         """A copy of the internal state (for checkpoints)."""
