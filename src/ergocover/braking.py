@@ -195,8 +195,17 @@ def _escape(
     flat = cands.reshape(-1, n)
     starts = np.repeat(start, k, axis=0)
     ok = segment_safe(starts, flat, f_max, dt, domain, centers, keepout, speeds).reshape(b, k)
-    q = starts[:, None, :] - centers[None]
+    # walls are never given up: a cornered agent keeps the candidate with the most room to the
+    # obstacles among those whose braking segment stays in the box (or brakes if there is none)
+    walls = segment_safe(starts, flat, f_max, dt, domain, centers[:0], keepout[:0]).reshape(b, k)
+    q = (starts + flat * dt)[:, None, :] - centers[None]
     gap = (np.linalg.norm(q, axis=-1) - keepout[None]).min(axis=1).reshape(b, k)
     score = np.where(ok, np.einsum("bki,bi->bk", cands, v_prop), -np.inf)
+    gap = np.where(walls, gap, -np.inf)
     best = np.where(ok.any(axis=1), np.argmax(score, axis=1), np.argmax(gap, axis=1))
-    return cands[np.arange(b), best], np.asarray(~ok.any(axis=1))
+    chosen = cands[np.arange(b), best]
+    hopeless = ~ok.any(axis=1) & ~walls.any(axis=1)
+    vs = np.linalg.norm(v, axis=1, keepdims=True)
+    brake = v - np.minimum(f_max * dt, vs) * v / np.maximum(vs, 1e-300)
+    chosen = np.where(hopeless[:, None], brake, chosen)
+    return chosen, np.asarray(~ok.any(axis=1))

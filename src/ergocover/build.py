@@ -111,8 +111,11 @@ def build_motion(s: Scenario, domain: Domain) -> ObstacleMotion:
     for i, o in enumerate(s.obstacles):
         c = np.asarray(o.center, dtype=float)
         m = o.motion
+        # moving obstacles keep their keep-out ball inside the domain
+        lo = np.full(domain.ndim, o.radius + o.margin)
+        hi = upper - lo
         if isinstance(m, ConstantVelocitySpec):
-            models.append(ConstantVelocity(c, np.asarray(m.velocity, float), upper))
+            models.append(ConstantVelocity(c, np.asarray(m.velocity, float), hi, lo))
         elif isinstance(m, SinusoidSpec):
             phase = np.zeros_like(c) if m.phase is None else np.asarray(m.phase, float)
             models.append(
@@ -123,7 +126,7 @@ def build_motion(s: Scenario, domain: Domain) -> ObstacleMotion:
         elif isinstance(m, RandomWalkSpec):
             seed = s.simulation.seed + 7919 * (i + 1) if m.seed is None else m.seed
             models.append(
-                RandomWalk(c, m.speed, m.turn, seed, s.simulation.dt, s.simulation.steps, upper)
+                RandomWalk(c, m.speed, m.turn, seed, s.simulation.dt, s.simulation.steps, hi, lo)
             )
         else:
             models.append(Static(c))

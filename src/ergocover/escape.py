@@ -121,3 +121,31 @@ def filter_step_moving(
     v[idx] = cands[np.arange(idx.size), best]
     cornered[idx] = none
     return EscapeResult(v, acted, cornered)
+
+
+def boundary_following(
+    positions: FloatArray, centers: FloatArray, keepout: FloatArray, speed: float
+) -> FloatArray:
+    """The documented escape from a trap: follow the nearest keep-out surface counter-clockwise.
+
+    A *stuck* agent (no net progress over a window) is typically pressed into a concave pocket
+    where the fields cancel. Moving along the tangent of the nearest obstacle, always with the
+    same sense (counter-clockwise about it in 2-D, about the fixed axis ``e_z`` in 3-D), walks
+    it along the boundary of the union of obstacles and out of the pocket, the way a bug
+    algorithm does; :func:`filter_step_moving` then picks the admissible direction closest to
+    this one at concave corners. Deterministic. Returns velocities ``(N, n)`` of norm ``speed``.
+    """
+    n = positions.shape[1]
+    if centers.shape[0] == 0:
+        return np.zeros_like(positions)
+    r = positions[:, None, :] - centers[None]
+    gap = np.sqrt(np.einsum("nmi,nmi->nm", r, r)) - keepout[None]
+    near = r[np.arange(positions.shape[0]), np.argmin(gap, axis=1)]
+    if n == 2:
+        t = np.stack([-near[:, 1], near[:, 0]], axis=1)
+    else:
+        t = np.cross(np.array([0.0, 0.0, 1.0]), near)
+        flat = np.linalg.norm(t, axis=1) < 1e-12 * np.linalg.norm(near, axis=1)
+        t[flat] = np.cross(np.array([1.0, 0.0, 0.0]), near[flat])
+    norm = np.linalg.norm(t, axis=1, keepdims=True)
+    return np.asarray(speed * t / np.maximum(norm, 1e-300))

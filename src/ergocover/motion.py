@@ -76,18 +76,27 @@ class Static(Motion):
 
 @dataclass(frozen=True)
 class ConstantVelocity(Motion):
-    """Constant velocity, reflected at the walls of the box ``[0, upper]``."""
+    """Constant velocity, reflected at the walls of the box ``[lower, upper]``.
+
+    ergocover passes the box in which the obstacle's keep-out ball stays inside the domain.
+    """
 
     center: FloatArray
     v: FloatArray
     upper: FloatArray
+    lower: FloatArray | None = None
+
+    def _fold(self, t: float) -> tuple[FloatArray, FloatArray]:
+        lo = np.zeros_like(self.upper) if self.lower is None else np.asarray(self.lower)
+        x = np.asarray(self.center) + np.asarray(self.v) * t - lo
+        pos, sign = _reflect(x, np.asarray(self.upper) - lo)
+        return pos + lo, sign
 
     def position(self, t: float) -> FloatArray:
-        return _reflect(np.asarray(self.center) + np.asarray(self.v) * t, self.upper)[0]
+        return self._fold(t)[0]
 
     def velocity(self, t: float) -> FloatArray:
-        sign = _reflect(np.asarray(self.center) + np.asarray(self.v) * t, self.upper)[1]
-        return np.asarray(self.v) * sign
+        return np.asarray(self.v) * self._fold(t)[1]
 
     @property
     def max_speed(self) -> float:
@@ -173,7 +182,7 @@ class RandomWalk(Motion):
 
     The heading is a unit vector perturbed each step by Gaussian noise of size
     ``turn * sqrt(dt)`` and renormalised; the centre reflects at the walls of
-    ``[0, upper]``.
+    ``[lower, upper]`` (ergocover passes the box that keeps the keep-out ball in the domain).
     """
 
     center: FloatArray
@@ -183,6 +192,7 @@ class RandomWalk(Motion):
     dt: float
     steps: int
     upper: FloatArray
+    lower: FloatArray | None = None
     _pos: FloatArray = field(init=False, repr=False)
     _vel: FloatArray = field(init=False, repr=False)
 
@@ -194,13 +204,14 @@ class RandomWalk(Motion):
         pos = np.empty((self.steps + 2, n))
         vel = np.empty((self.steps + 2, n))
         x = np.asarray(self.center, float).copy()
+        lo = np.zeros(n) if self.lower is None else np.asarray(self.lower, float)
         noise = rng.normal(size=(self.steps + 2, n)) * (self.turn * np.sqrt(self.dt))
         for k in range(self.steps + 2):
             pos[k] = x
             vel[k] = self.speed * heading
             x = x + vel[k] * self.dt
-            out_lo, out_hi = x < 0, x > self.upper
-            x = np.where(out_lo, -x, np.where(out_hi, 2 * self.upper - x, x))
+            out_lo, out_hi = x < lo, x > self.upper
+            x = np.where(out_lo, 2 * lo - x, np.where(out_hi, 2 * self.upper - x, x))
             heading = np.where(out_lo | out_hi, -heading, heading)
             heading = heading + noise[k]
             heading /= np.linalg.norm(heading)

@@ -548,18 +548,31 @@ def _motion_problems(s: Scenario, lengths: np.ndarray) -> list[str]:
         if bad:
             out.append(f"{where}: {', '.join(bad)} must have {n} components")
             continue
+        if isinstance(m, StaticMotionSpec):
+            continue
+        # a moving obstacle keeps its keep-out ball (radius + margin) inside the domain, so it
+        # never pins an agent against a wall
+        keep = o.radius + o.margin
+        box = f"[{keep:g}, L - {keep:g}] (its keep-out ball must stay in the domain)"
+        if np.any(2 * keep >= lengths):
+            out.append(f"{where}: a moving obstacle of keep-out radius {keep:g} cannot fit")
+            continue
         if isinstance(m, SinusoidSpec):
             lo = np.asarray(o.center) - np.asarray(m.amplitude)
             hi = np.asarray(o.center) + np.asarray(m.amplitude)
-            if np.any(lo < 0) or np.any(hi > lengths):
+            if np.any(lo < keep - 1e-12) or np.any(hi > lengths - keep + 1e-12):
                 out.append(
                     f"{where}: the sinusoid sweeps the centre over {lo.tolist()}..{hi.tolist()}, "
-                    f"outside the domain {lengths.tolist()}; obstacles may not leave it"
+                    f"outside {box}; obstacles may not leave the domain"
                 )
-        if isinstance(m, WaypointsSpec):
-            for k, w in enumerate(m.points):
-                if len(w) != n or np.any(np.asarray(w) < 0) or np.any(np.asarray(w) > lengths):
-                    out.append(f"{where}.points[{k}] {w} is not a point of the domain")
+        elif isinstance(m, WaypointsSpec):
+            for k, w in enumerate([o.center, *m.points]):
+                wa = np.asarray(w)
+                if len(w) != n or np.any(wa < keep) or np.any(wa > lengths - keep):
+                    label = "center" if k == 0 else f"points[{k - 1}]"
+                    out.append(f"{where}: {label} {w} lies outside {box}")
+        elif np.any(np.asarray(o.center) < keep) or np.any(np.asarray(o.center) > lengths - keep):
+            out.append(f"obstacles[{i}].center {o.center} of a moving obstacle lies outside {box}")
         speed = obstacle_speed_bound(o)
         if speed == 0 or not s.avoidance.enabled:
             continue

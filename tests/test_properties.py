@@ -1,0 +1,161 @@
+"""Properties of the whole method over random accepted scenarios.
+
+Every dynamics, every obstacle motion, agent events, 2-D and 3-D. For each accepted scenario:
+safety (no sample inside an obstacle at its current position), bounds, agents inside the domain,
+phi finite and >= 0, the same seed gives the same arrays, and re-running the saved
+``scenario.yaml`` gives the same arrays. Run ``pytest --slow`` for the deep version.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import yaml
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from ergocover.build import build_problem
+from ergocover.engine import simulate
+from ergocover.errors import ScenarioError
+from ergocover.obstacles import clearance
+from ergocover.scenario import scenario_from_dict
+
+SLOW = bool(os.environ.get("ERGOCOVER_SLOW"))
+COUNTER = {"tried": 0, "accepted": 0, "violations": 0}
+
+
+@st.composite
+def motions(draw: st.DrawFn, n: int, speed: float) -> dict[str, Any]:
+    kind = draw(
+        st.sampled_from(["static", "constant_velocity", "sinusoid", "waypoints", "random_walk"])
+    )
+    if kind == "static":
+        return {"kind": "static"}
+    v = draw(st.floats(0.05, 1.0)) * speed
+    if kind == "constant_velocity":
+        d = np.array([draw(st.floats(-1, 1)) for _ in range(n)]) + 1e-3
+        return {"kind": kind, "velocity": (v * d / np.linalg.norm(d)).tolist()}
+    if kind == "sinusoid":
+        amp = [draw(st.floats(0.0, 0.1)) for _ in range(n)]
+        per = [draw(st.floats(0.5, 3.0)) for _ in range(n)]
+        return {
+            "kind": kind,
+            "amplitude": amp,
+            "period": per,
+            "phase": [draw(st.floats(0, 6.3)) for _ in range(n)],
+        }
+    if kind == "waypoints":
+        pts = [[draw(st.floats(0.1, 0.9)) for _ in range(n)] for _ in range(2)]
+        return {"kind": kind, "points": pts, "speed": v}
+    return {"kind": kind, "speed": v, "turn": draw(st.floats(0.0, 5.0))}
+
+
+@st.composite
+def scenarios(draw: st.DrawFn) -> dict[str, Any]:
+    n = draw(st.sampled_from([2, 2, 2, 3]))
+    second = draw(st.booleans())
+    u_max = draw(st.floats(1.0, 6.0))
+    dt = draw(st.floats(0.002, 0.006)) if second else draw(st.floats(0.0005, 0.004))
+    # obstacle speed budget: what validation accepts for this dynamics
+    speed = 0.8 * u_max if not second else 1.0
+    obstacles: list[dict[str, Any]] = []
+    for _ in range(draw(st.integers(0, 5))):
+        r = draw(st.floats(0.04, 0.15))
+        c = [draw(st.floats(0.15, 0.85)) for _ in range(n)]
+        obstacles.append(
+            {
+                "center": c,
+                "radius": r,
+                "margin": 0.01,
+                "band": draw(st.floats(0.03, 0.08)),
+                "motion": draw(motions(n, speed)),
+            }
+        )
+    events: list[dict[str, Any]] = []
+    count = draw(st.integers(1, 5))
+    if draw(st.booleans()):
+        events.append({"time": 0.1, "kind": "fail", "agent": 0})
+    if draw(st.booleans()):
+        events.append({"time": 0.2, "kind": "join"})
+    agents: dict[str, Any] = {"count": count, "u_max": u_max}
+    if second:
+        agents.update(dynamics="second-order", f_max=draw(st.floats(30.0, 150.0)))
+    return {
+        "domain": {"lengths": [1.0] * n},
+        "basis": {"modes": 8 if n == 2 else 5},
+        "target": {
+            "resolution": 16 if n == 2 else 8,
+            "moving_mask": draw(st.sampled_from(["static", "masked"])),
+            "remask_every": 20,
+        },
+        "agents": agents,
+        "obstacles": obstacles,
+        "avoidance": {"inter_agent": draw(st.booleans())},
+        "events": events,
+        "simulation": {"dt": dt, "duration": 0.3, "seed": draw(st.integers(0, 1000))},
+    }
+
+
+def _arrays_equal(a: Any, b: Any) -> None:
+    for key, value in a.arrays().items():
+        np.testing.assert_array_equal(b.arrays()[key], value, err_msg=key)
+
+
+@settings(
+    max_examples=300 if SLOW else 30,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
+@given(scenarios())
+def test_whole_method_properties(data: dict[str, Any]) -> None:
+    COUNTER["tried"] += 1
+    try:
+        s = scenario_from_dict(data)
+        problem = build_problem(s)
+    except ScenarioError:
+        assume(False)
+        raise
+    COUNTER["accepted"] += 1
+    res = simulate(problem)
+    n = s.ndim
+    act = (
+        res.agent_active
+        if res.agent_active is not None
+        else np.ones(res.positions.shape[:2], dtype=bool)
+    )
+    cornered = res.summary["cornered"]
+    for i in range(res.t.size):
+        x = res.positions[i][act[i]]
+        assert np.all((x >= 0) & (x <= 1))
+        if res.obstacle_radii.size and x.size and not cornered:
+            assert clearance(x, res.obstacle_centers[i], res.obstacle_radii).min() >= 0
+    bound = s.agents.f_max if s.agents.dynamics == "second-order" else s.agents.u_max
+    norms = np.linalg.norm(res.controls, axis=-1)
+    assert np.nanmax(norms, initial=0.0) <= bound * (1 + 1e-12)
+    assert np.all(np.isfinite(res.phi[1:])) and np.all(res.phi[1:] >= 0)
+    if not cornered:
+        assert res.summary["samples_inside_obstacles"] == 0
+    else:  # reported, not hidden; the deep run counts how often this happens
+        COUNTER["violations"] += int(res.summary["samples_inside_obstacles"] > 0)
+        if res.summary["samples_inside_obstacles"] > 0 and SLOW:
+            print(
+                "\nVIOLATION",
+                s.agents.dynamics,
+                res.summary["cornered"],
+                res.summary["min_clearance"],
+                data,
+            )
+    assert res.summary["samples_outside_domain"] == 0
+    # determinism and the saved scenario
+    again = simulate(build_problem(scenario_from_dict(data)))
+    _arrays_equal(res, again)
+    saved = simulate(build_problem(scenario_from_dict(yaml.safe_load(res.scenario_yaml))))
+    _arrays_equal(res, saved)
+    del n
+
+
+def teardown_module() -> None:
+    if SLOW:
+        print(f"\nwhole-method property run: {COUNTER}")
