@@ -311,7 +311,13 @@ def build_problem(s: Scenario) -> Problem:
         _check_initial_braking(s, controller, x0, v0, obstacles, domain)
     else:
         controller = FirstOrderController(
-            basis, mu, s.agents.u_max, s.simulation.dt, obstacles, avoidance
+            basis,
+            mu,
+            s.agents.u_max,
+            s.simulation.dt,
+            obstacles,
+            avoidance,
+            kernel=s.simulation.engine,
         )
         dynamics = SingleIntegrator()
     check_pair(controller, dynamics)

@@ -294,6 +294,11 @@ class SimulationSpec(_Model):
         description="an agent that moves less than stuck_radius over this time is stuck",
     )
     stuck_radius: float = Field(0.005, gt=0.0)
+    engine: Literal["numpy", "numba"] = Field(
+        "numpy",
+        description="first-order step kernel: plain numpy, or numba (the [fast] extra); "
+        "both compute the same law",
+    )
 
     @property
     def steps(self) -> int:
