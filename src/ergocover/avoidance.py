@@ -11,13 +11,14 @@ obstacles.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ergocover.bumps import BUMP_NAMES, bump
-from ergocover.fields import head_on_tangent, unit_field
+from ergocover.bumps import BUMP_NAMES, bump_from_table, bump_table
+from ergocover.fields import head_on_tangent, unit_field_components, unit_field_flat
 
 FloatArray = NDArray[np.float64]
 
@@ -96,19 +97,171 @@ def blend(
     exclude_self
         The last ``N`` obstacles are the agents themselves (inter-agent avoidance); the diagonal
         pairs are ignored.
+
+    Only the (agent, obstacle) pairs within the influence radius contribute (``alpha < 1``);
+    the others have ``alpha = 1`` exactly and are skipped, which gives the same result.
     """
     r = positions[:, None, :] - centers[None, :, :]
-    d = np.sqrt(np.einsum("nmi,nmi->nm", r, r))
-    alpha = bump(bump_name, d, inner[None, :], outer[None, :])
+    q = _dot_last(r, r)
+    near = q < np.asarray(outer, dtype=float)[None, :] ** 2 * _LOOSE
     if exclude_self:
         n_agents = positions.shape[0]
         m_static = centers.shape[0] - n_agents
         idx = np.arange(n_agents)
-        alpha[idx, m_static + idx] = 1.0
-    field = unit_field(r, p)
-    alpha_prod = np.prod(alpha, axis=1)
-    direction = alpha_prod[:, None] * v_opt + np.einsum("nm,nmi->ni", 1.0 - alpha, field)
-    return Blend(direction=direction, alpha=alpha_prod, active=alpha_prod < 1.0)
+        near[idx, m_static + idx] = False
+    jj, kk = np.nonzero(near)
+    table = bump_table(inner, outer)
+    direction, alpha = blend_pairs(v_opt, p, jj, r[jj, kk], q[jj, kk], table[:, kk], bump_name)
+    return Blend(direction=direction, alpha=alpha, active=alpha < 1.0)
+
+
+# Candidate pairs are selected with a slightly larger radius than the influence radius, so that
+# no pair with alpha < 1 is missed through rounding of |r|^2 versus |r|; the bump itself then
+# decides (alpha = 1 exactly beyond the influence radius).
+_LOOSE = 1.0 + 1e-9
+
+
+def blend_pairs(
+    v_opt: FloatArray,
+    p: FloatArray,
+    jj: NDArray[np.intp],
+    r: FloatArray,
+    q: FloatArray,
+    table: FloatArray,
+    bump_name: str,
+) -> tuple[FloatArray, FloatArray]:
+    """Eq. 29 from a list of (agent, obstacle) pairs; returns ``V^*`` and ``prod alpha``.
+
+    Parameters
+    ----------
+    v_opt, p
+        ``(N, n)``.
+    jj
+        ``(P,)`` agent index of each pair (any order).
+    r, q
+        ``(P, n)`` relative positions ``x_j - c`` and ``(P,)`` their squared lengths.
+    table
+        ``(5, P)`` bump constants of each pair's obstacle (columns of
+        :func:`ergocover.bumps.bump_table`).
+
+    Pairs not listed contribute ``alpha = 1``, i.e. nothing.
+    """
+    n_agents, n = v_opt.shape
+    alpha_prod = np.ones(n_agents)
+    if jj.size == 0:
+        return alpha_prod[:, None] * v_opt, alpha_prod
+    alpha = bump_from_table(bump_name, np.sqrt(q), table)
+    np.multiply.at(alpha_prod, jj, alpha)
+    w = 1.0 - alpha
+    direction = alpha_prod[:, None] * v_opt
+    if jj.size < _COMPONENT_PAIRS:
+        field = unit_field_flat(r, p[jj])
+        for i in range(n):
+            direction[:, i] += np.bincount(jj, weights=w * field[:, i], minlength=n_agents)
+        return direction, alpha_prod
+    # long pair lists: one contiguous array per axis
+    rc = [np.ascontiguousarray(r[:, i]) for i in range(n)]
+    pc = [np.take(p[:, i], jj) for i in range(n)]
+    uc = unit_field_components(rc, pc)
+    for i in range(n):
+        uc[i] *= w
+        direction[:, i] += np.bincount(jj, weights=uc[i], minlength=n_agents)
+    return direction, alpha_prod
+
+
+# From this many pairs on, the blend works on per-axis arrays (faster for long lists).
+_COMPONENT_PAIRS = 256
+
+
+def agent_pairs(
+    positions: FloatArray, radius: float, upper: FloatArray
+) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray, FloatArray]:
+    """All unordered pairs of agents closer than ``radius`` (loosely), by a uniform cell grid.
+
+    Returns ``(a, b, r, q)`` with ``r = x_a - x_b`` and ``q = |r|^2``; each pair once. The cost
+    is linear in the number of agents plus the number of close pairs: agents are sorted by
+    cell, and each agent is compared only with the agents of the neighbouring cells that come
+    after it (half of the ``3^n`` stencil), all in whole-array operations.
+    """
+    x = positions
+    n_agents, n = x.shape
+    empty_i = np.zeros(0, dtype=np.intp)
+    if n_agents < 2 or not radius > 0:
+        return empty_i, empty_i, np.zeros((0, n)), np.zeros(0)
+    ext = np.maximum(np.asarray(upper, dtype=float), radius)
+    # cells at least `radius` wide, and not many more cells than agents
+    cell = max(radius, float(np.prod(ext) / (4.0 * n_agents)) ** (1.0 / n))
+    ncell = np.maximum(np.floor(ext / cell).astype(np.intp), 1)
+    ci = np.floor(x / cell).astype(np.intp)
+    np.clip(ci, 0, ncell - 1, out=ci)
+    lin = ci[:, 0]
+    for i in range(1, n):
+        lin = lin * ncell[i] + ci[:, i]
+    order = np.argsort(lin, kind="stable")
+    lin_s = lin[order]
+    ci_s = ci[order]
+    n_last = int(ncell[-1])
+    starts = np.searchsorted(lin_s, np.arange(int(np.prod(ncell)) + 1))
+    z = ci_s[:, -1]
+    z_lo = np.maximum(z - 1, 0)
+    z_hi = np.minimum(z + 1, n_last - 1) + 1
+    los, his = [], []
+    for off in _half_stencil(n - 1):
+        nb = ci_s[:, :-1] + np.asarray(off, dtype=np.intp)
+        valid = np.all((nb >= 0) & (nb < ncell[:-1]), axis=1)
+        nb = np.where(valid[:, None], nb, 0)
+        base = nb[:, 0] if n > 1 else np.zeros(n_agents, dtype=np.intp)
+        for i in range(1, n - 1):
+            base = base * ncell[i] + nb[:, i]
+        base = base * n_last
+        hi = starts[base + z_hi]
+        if not any(off):
+            lo = np.arange(1, n_agents + 1)  # after the agent itself, in sorted order
+        else:
+            lo = starts[base + z_lo]
+        his.append(np.where(valid, hi, 0))
+        los.append(np.where(valid, lo, 0))
+    lo_all = np.concatenate(los)
+    cnt = np.maximum(np.concatenate(his) - lo_all, 0)
+    total = int(cnt.sum())
+    if total == 0:
+        return empty_i, empty_i, np.zeros((0, n)), np.zeros(0)
+    owner = np.repeat(np.tile(np.arange(n_agents), len(los)), cnt)
+    first = np.cumsum(cnt) - cnt
+    partner = np.arange(total) - np.repeat(first - lo_all, cnt)
+    # gather one coordinate at a time from contiguous columns (fast 1-D takes), in sorted order
+    xs = np.ascontiguousarray(x[order].T)  # (n, N), agents in cell order
+    comps = [np.take(xs[i], owner) - np.take(xs[i], partner) for i in range(n)]
+    q = comps[0] * comps[0]
+    for c in comps[1:]:
+        q += c * c
+    keep = np.flatnonzero(q < radius * radius * _LOOSE)
+    r = np.empty((keep.size, n))
+    for i in range(n):
+        np.take(comps[i], keep, out=r[:, i])
+    return np.take(order, np.take(owner, keep)), np.take(order, np.take(partner, keep)), r, q[keep]
+
+
+def _half_stencil(k: int) -> list[tuple[int, ...]]:
+    """Offsets in ``{-1, 0, 1}^k`` whose first non-zero entry is positive, and the zero offset."""
+    if k == 0:
+        return [()]
+    out: list[tuple[int, ...]] = [(0,) * k]
+    for off in itertools.product((-1, 0, 1), repeat=k):
+        nz = [o for o in off if o != 0]
+        if nz and nz[0] > 0:
+            out.append(off)
+    return out
+
+
+def _dot_last(a: FloatArray, b: FloatArray) -> FloatArray:
+    x = a * b
+    if x.shape[-1] == 1:
+        return x[..., 0].copy()
+    out = x[..., 0] + x[..., 1]
+    for i in range(2, x.shape[-1]):
+        out += x[..., i]
+    return out
 
 
 def fallback_direction(
@@ -123,7 +276,7 @@ def fallback_direction(
     if centers.shape[0] == 0:
         return np.broadcast_to(np.ones(n) / np.sqrt(n), positions.shape).copy()
     r = positions[:, None, :] - centers[None, :, :]
-    gap = np.sqrt(np.einsum("nmi,nmi->nm", r, r)) - inner[None, :]
+    gap = np.sqrt(_dot_last(r, r)) - inner[None, :]
     nearest = np.argmin(gap, axis=1)
     rn = r[np.arange(positions.shape[0]), nearest]
     t = head_on_tangent(rn)

@@ -15,6 +15,15 @@ tables of shape ``(N, m)``:
 
 Then ``sum_j f_k(x_j)`` is ``C_1^T C_2`` (2-D) and every ``B_j`` of eq. 16 is a pair of small
 matrix products. No ``N x K x n`` tensor is ever built in the step loop.
+
+:class:`StepWorkspace` is the allocation-free version the controllers use in their step loop.
+It keeps the raw tables ``cos(omega_i[k] x_ji)`` and ``sin(omega_i[k] x_ji)`` and folds the
+per-axis factors ``a_i`` and ``-a_i omega_i`` (and ``Lambda_k``) into small ``(m,) * n``
+constant arrays, so that the ``(N, m)`` tables are never rescaled. For large tables the sines and
+cosines come from the angle-addition formula: with ``k = h L + l``,
+``cos(k t) = cos(h L t) cos(l t) - sin(h L t) sin(l t)`` (and the same for ``sin``), where the
+``L + H`` factors come from complex powers of ``exp(i t)``. That replaces ``2 m`` trigonometric
+calls per agent and axis by two, which is what dominates for hundreds of agents.
 """
 
 from __future__ import annotations
@@ -67,6 +76,7 @@ class FourierBasis:
         if int(self.modes) != self.modes or self.modes < 2:
             raise ValueError(f"modes per axis must be an integer >= 2, got {self.modes}")
         m = int(self.modes)
+        object.__setattr__(self, "modes", m)  # 5.0 behaves exactly like 5
         n = self.domain.ndim
         k = np.arange(m, dtype=float)
         lengths = self.domain.upper
@@ -163,6 +173,218 @@ class FourierBasis:
             factors = [t.dcos[i] if i == axis else t.cos[i] for i in range(self.ndim)]
             parts.append(_batched_outer(factors))
         return np.stack(parts, axis=-1)
+
+
+# Tables with at least this many entries (N * n * m) use the angle-addition split.
+_SPLIT_MIN_ENTRIES = 1500
+
+
+def _split_modes(m: int) -> tuple[int, int] | None:
+    """``(H, L)`` with ``H * L == m``, ``L`` the divisor nearest ``sqrt(m)`` (None: m prime)."""
+    best = None
+    for low in range(2, m):
+        if m % low == 0:
+            high = m // low
+            if best is None or abs(low - high) < abs(best[1] - best[0]):
+                best = (high, low)
+    return best
+
+
+class StepWorkspace:
+    """Buffers and folded constants for ``sum_j f_k(x_j)`` and ``B_j`` of ``n_agents`` agents.
+
+    Methods fill preallocated arrays; the arrays they return are overwritten by the next call.
+    Tables are stored mode-major, ``(n, m, N)``, so that every elementwise operation runs along
+    the agents (long inner loops for many agents) and the contractions are plain matrix
+    products.
+
+    Parameters
+    ----------
+    basis
+        The basis.
+    n_agents
+        ``N``.
+    method
+        ``"direct"`` (one ``cos`` and one ``sin`` per table entry), ``"split"`` (the
+        angle-addition split) or ``"auto"`` (split for large tables when ``m`` factors).
+    """
+
+    def __init__(self, basis: FourierBasis, n_agents: int, method: str = "auto") -> None:
+        n, m = basis.ndim, basis.modes
+        big = n_agents
+        self.basis = basis
+        self.n_agents = n_agents
+        self.ndim = n
+        self.modes = m
+        split = _split_modes(m)
+        if method == "auto":
+            method = "split" if split and n_agents * n * m >= _SPLIT_MIN_ENTRIES else "direct"
+        if method == "split" and split is None:
+            method = "direct"
+        if method not in ("direct", "split"):
+            raise ValueError(f"unknown table method {method!r}")
+        self.method = method
+        a = [np.asarray(basis.axis_norm[i]) for i in range(n)]
+        fd = [-basis.axis_norm[i] * basis.omega[i] for i in range(n)]  # d/dx factor, as tables()
+        lam = basis.lambdas
+        self._omega = np.ascontiguousarray(basis.omega)[:, :, None]
+        self._omega1 = np.ascontiguousarray(basis.omega[:, 1])[:, None]
+        self._ang = np.empty((n, m, big))
+        if n == 2:
+            # slots [s0, c0, c1, s1]: the cosines are slots 1:3, the sines slots 0 and 3
+            self._tt = np.empty((4, m, big))
+            self._cos = self._tt[1:3]
+            self._sin = self._tt[::3]
+            self._sf = np.empty((m, m))
+            self._aa = np.multiply.outer(a[0], a[1])
+            self._lw = np.stack(
+                [lam * np.multiply.outer(fd[0], a[1]), lam * np.multiply.outer(a[0], fd[1])]
+            )
+            self._gg = np.empty((2, m, m))
+            self._ggt = self._gg.transpose(0, 2, 1)
+            self._r = np.empty((2, m, big))
+            self._b = np.empty((2, big))
+        else:
+            self._cos = np.empty((3, m, big))
+            self._sin = np.empty((3, m, big))
+            # first factors [s0, c0, c0]; pair products [c1 c2, s1 c2, c1 s2]
+            self._t0 = np.empty((3, m, big))
+            self._t1 = np.empty((3, m, big))
+            self._t2 = np.empty((3, m, big))
+            self._pp = np.empty((3, m, m, big))
+            self._sf = np.empty((m, m * m))
+            self._aa = _outer(a).reshape(m, m * m)
+            lw3 = [
+                lam * _outer([fd[0], a[1], a[2]]),
+                lam * _outer([a[0], fd[1], a[2]]),
+                lam * _outer([a[0], a[1], fd[2]]),
+            ]
+            self._lw = np.stack([w.reshape(m, m * m) for w in lw3])
+            self._gg = np.empty((3, m, m * m))
+            self._ggt = self._gg.transpose(0, 2, 1)
+            self._h = np.empty((3, m * m, big))
+            self._b = np.empty((3, big))
+        self._aa_scale = 1.0
+        self._aa_scaled = self._aa
+        if method == "split":
+            assert split is not None
+            high, low = split
+            self._hl = (high, low)
+            self._zlo = np.empty((n, low, big), dtype=complex)
+            self._zhi = np.empty((n, high, big), dtype=complex)
+            self._zlo[:, 0] = 1.0
+            self._zhi[:, 0] = 1.0
+            self._clo = np.empty((n, 1, low, big))
+            self._slo = np.empty((n, 1, low, big))
+            self._chi = np.empty((n, high, 1, big))
+            self._shi = np.empty((n, high, 1, big))
+            self._tmp4 = np.empty((n, high, low, big))
+            self._cos4 = self._cos.reshape(n, high, low, big)
+            self._sin4 = self._sin.reshape(n, high, low, big)
+            if not (
+                np.shares_memory(self._cos4, self._cos) and np.shares_memory(self._sin4, self._sin)
+            ):  # pragma: no cover - reshape of a split axis is always a view
+                raise AssertionError("table views must share memory")
+            self._theta = np.empty((n, big))
+
+    # ------------------------------------------------------------------ tables
+    def tables(self, x: FloatArray) -> None:
+        """Fill the raw tables ``cos(omega_i[k] x_ji)`` and ``sin(omega_i[k] x_ji)``."""
+        if self.method == "direct":
+            ang = self._ang
+            np.multiply(self._omega, x.T[:, None, :], out=ang)
+            np.cos(ang, out=self._cos)
+            np.sin(ang, out=self._sin)
+        else:
+            self._split_tables(x)
+        if self.ndim == 3:
+            c, s = self._cos, self._sin
+            t0, t1, t2 = self._t0, self._t1, self._t2
+            t0[0] = s[0]
+            t0[1] = c[0]
+            t0[2] = c[0]
+            t1[0] = c[1]
+            t1[1] = s[1]
+            t1[2] = c[1]
+            t2[0] = c[2]
+            t2[1] = c[2]
+            t2[2] = s[2]
+            np.multiply(t1[:, :, None, :], t2[:, None, :, :], out=self._pp)
+
+    def _split_tables(self, x: FloatArray) -> None:
+        low = self._hl[1]
+        theta = np.multiply(self._omega1, x.T, out=self._theta)
+        zlo, zhi = self._zlo, self._zhi
+        zlo.real[:, 1] = np.cos(theta)
+        zlo.imag[:, 1] = np.sin(theta)
+        _powers(zlo)  # exp(i l t), l < L
+        np.multiply(zlo[:, low - 1], zlo[:, 1], out=zhi[:, 1])  # exp(i L t)
+        _powers(zhi)  # exp(i h L t), h < H
+        clo, slo, chi, shi, tmp = self._clo, self._slo, self._chi, self._shi, self._tmp4
+        clo[:, 0] = zlo.real
+        slo[:, 0] = zlo.imag
+        chi[:, :, 0] = zhi.real
+        shi[:, :, 0] = zhi.imag
+        c4, s4 = self._cos4, self._sin4
+        np.multiply(chi, clo, out=c4)
+        np.multiply(shi, slo, out=tmp)
+        np.subtract(c4, tmp, out=c4)
+        np.multiply(shi, clo, out=s4)
+        np.multiply(chi, slo, out=tmp)
+        np.add(s4, tmp, out=s4)
+
+    # ------------------------------------------------------------------ contractions
+    def sum_f(self, scale: float = 1.0) -> FloatArray:
+        """``scale * sum_j f_k(x_j)`` at the points of the last :meth:`tables`, ``(m,) * n``.
+
+        The scale (the controllers pass ``dt``) is folded into the per-axis factors.
+        """
+        sf = self._sf
+        if scale != self._aa_scale:
+            self._aa_scaled = self._aa * scale
+            self._aa_scale = scale
+        if self.ndim == 2:
+            np.matmul(self._cos[0], self._cos[1].T, out=sf)
+        else:
+            m = self.modes
+            np.matmul(self._cos[0], self._pp[0].reshape(m * m, self.n_agents).T, out=sf)
+        np.multiply(sf, self._aa_scaled, out=sf)
+        return sf.reshape(self.basis.shape)
+
+    def gradient(self, s_k: FloatArray) -> FloatArray:
+        """``B_j = sum_k Lambda_k S_k grad f_k(x_j)`` for ``S_k`` = ``s_k``, shape ``(N, n)``."""
+        ggt = self._ggt
+        if self.ndim == 2:
+            np.multiply(self._lw, s_k, out=self._gg)
+            np.matmul(ggt, self._tt[0:2], out=self._r)
+            np.einsum("saj,saj->sj", self._r, self._tt[2:4], out=self._b)
+        else:
+            m = self.modes
+            np.multiply(self._lw, s_k.reshape(1, m, m * m), out=self._gg)
+            np.matmul(ggt, self._t0, out=self._h)
+            np.einsum(
+                "skj,skj->sj",
+                self._h,
+                self._pp.reshape(3, m * m, self.n_agents),
+                out=self._b,
+            )
+        return self._b.T
+
+
+def _powers(z: NDArray[np.complex128]) -> None:
+    """Fill ``z[:, k] = z[:, 1]**k`` along axis 1 by doubling (``z[:, 0] = 1`` on entry).
+
+    Each pass multiplies the block already filled by the highest power of it, so ``L`` powers
+    take ``log2(L)`` vectorised products over all agents.
+    """
+    size = z.shape[1]
+    filled = 2
+    while filled < size:
+        step = min(filled, size - filled)
+        np.multiply(
+            z[:, :step], z[:, filled - 1 : filled] * z[:, 1:2], out=z[:, filled : filled + step]
+        )
+        filled += step
 
 
 def _outer(vectors: list[FloatArray]) -> FloatArray:

@@ -204,7 +204,7 @@ def _escape(
     gap = np.where(walls, gap, -np.inf)
     best = np.where(ok.any(axis=1), np.argmax(score, axis=1), np.argmax(gap, axis=1))
     chosen = cands[np.arange(b), best]
-    hopeless = ~ok.any(axis=1) & ~walls.any(axis=1)
+    hopeless = np.asarray(~ok.any(axis=1) & ~walls.any(axis=1))
     vs = np.linalg.norm(v, axis=1, keepdims=True)
     brake = v - np.minimum(f_max * dt, vs) * v / np.maximum(vs, 1e-300)
     chosen = np.where(hopeless[:, None], brake, chosen)

@@ -28,12 +28,34 @@ FloatArray = NDArray[np.float64]
 BUMP_NAMES = ("linear_b", "linear", "quadratic", "cubic", "exponential")
 
 
-def _s_distance(d: FloatArray, inner: FloatArray, outer: FloatArray) -> FloatArray:
-    return np.clip((d - inner) / (outer - inner), 0.0, 1.0)
+# A bump table holds, per obstacle, the constants every bump needs: it is built once per set of
+# radii, so that the step loop only gathers columns of it (one indexing call per step).
+_INNER, _OUTER, _INNER_SQ, _DEN_SQ, _SPAN = range(5)
 
 
-def _s_b(d: FloatArray, inner: FloatArray, outer: FloatArray) -> FloatArray:
-    return np.clip((d * d - inner * inner) / (outer * outer - inner * inner), 0.0, 1.0)
+def bump_table(inner: ArrayLike, outer: ArrayLike) -> FloatArray:
+    """Per-obstacle constants of the bumps, shape ``(5, M)``.
+
+    Rows: ``inner``, ``outer``, ``inner^2``, ``outer^2 - inner^2`` and ``outer - inner``, each
+    computed exactly as :func:`bump` computes it, so :func:`bump_from_table` gives the same bits.
+    """
+    i = np.asarray(inner, dtype=float)
+    o = np.asarray(outer, dtype=float)
+    i, o = np.broadcast_arrays(i, o)
+    return np.stack([i, o, i * i, o * o - i * i, o - i])
+
+
+def _unit_clip(s: FloatArray) -> FloatArray:
+    # the same values as np.clip(s, 0, 1), with less call overhead
+    return np.asarray(np.minimum(np.maximum(s, 0.0), 1.0))
+
+
+def _s_distance(d: FloatArray, t: FloatArray) -> FloatArray:
+    return _unit_clip((d - t[_INNER]) / t[_SPAN])
+
+
+def _s_b(d: FloatArray, t: FloatArray) -> FloatArray:
+    return _unit_clip((d * d - t[_INNER_SQ]) / t[_DEN_SQ])
 
 
 def _exp_step(s: FloatArray) -> FloatArray:
@@ -43,13 +65,30 @@ def _exp_step(s: FloatArray) -> FloatArray:
     return np.asarray(a / (a + b))
 
 
-_BUMPS: dict[str, Callable[[FloatArray, FloatArray, FloatArray], FloatArray]] = {
+def _quadratic(d: FloatArray, t: FloatArray) -> FloatArray:
+    return np.asarray(np.square(_s_distance(d, t)))
+
+
+def _cubic(d: FloatArray, t: FloatArray) -> FloatArray:
+    s = _s_b(d, t)
+    # 3 s^2 - 2 s^3 can round to just above 1 near s = 1; clip back into [0, 1]
+    return _unit_clip(np.asarray(3 * s**2 - 2 * s**3))
+
+
+_BUMPS: dict[str, Callable[[FloatArray, FloatArray], FloatArray]] = {
     "linear_b": _s_b,
     "linear": _s_distance,
-    "quadratic": lambda d, i, o: _s_distance(d, i, o) ** 2,
-    "cubic": lambda d, i, o: (lambda s: 3 * s**2 - 2 * s**3)(_s_b(d, i, o)),
-    "exponential": lambda d, i, o: _exp_step(_s_distance(d, i, o)),
+    "quadratic": _quadratic,
+    "cubic": _cubic,
+    "exponential": lambda d, t: _exp_step(_s_distance(d, t)),
 }
+
+
+def _lookup(name: str) -> Callable[[FloatArray, FloatArray], FloatArray]:
+    try:
+        return _BUMPS[name]
+    except KeyError:
+        raise ValueError(f"unknown bump {name!r}; choose one of {', '.join(BUMP_NAMES)}") from None
 
 
 def bump(name: str, d: ArrayLike, inner: ArrayLike, outer: ArrayLike) -> FloatArray:
@@ -69,9 +108,16 @@ def bump(name: str, d: ArrayLike, inner: ArrayLike, outer: ArrayLike) -> FloatAr
     numpy.ndarray
         ``alpha`` in ``[0, 1]``, the same shape as ``d``.
     """
-    try:
-        fn = _BUMPS[name]
-    except KeyError:
-        raise ValueError(f"unknown bump {name!r}; choose one of {', '.join(BUMP_NAMES)}") from None
+    fn = _lookup(name)
     dd = np.asarray(d, dtype=float)
-    return np.asarray(fn(dd, np.asarray(inner, dtype=float), np.asarray(outer, dtype=float)))
+    table = bump_table(inner, outer)
+    return np.asarray(fn(dd, table))
+
+
+def bump_from_table(name: str, d: FloatArray, table: FloatArray) -> FloatArray:
+    """:func:`bump` with the constants of :func:`bump_table` already gathered per entry of ``d``.
+
+    ``table`` has shape ``(5,) + d.shape`` (or broadcasts to it), e.g. ``bump_table(...)[:, idx]``
+    for a list of (agent, obstacle) pairs.
+    """
+    return np.asarray(_lookup(name)(d, table))

@@ -154,11 +154,15 @@ def run(
     name = problem.scenario.name
     progress = _Progress(not quiet)
     every = problem.scenario.simulation.checkpoint_every
+
+    def save_state(state: dict[str, Any]) -> None:
+        _guard(lambda: save_checkpoint(folder, state))
+
     with _stop_on_signals() as flag:
         complete = sim.run(
             progress=progress,
             stop=flag,
-            checkpoint=lambda st: _guard(lambda: save_checkpoint(folder, st)),
+            checkpoint=save_state,
             checkpoint_every=every,
         )
     progress.close()

@@ -13,21 +13,29 @@ A controller holds the coefficient state of the ergodic metric. Each call to ``s
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ergocover.avoidance import AvoidanceOptions, blend, fallback_direction
-from ergocover.basis import FourierBasis
+from ergocover.avoidance import AvoidanceOptions, agent_pairs, blend_pairs, fallback_direction
+from ergocover.basis import FourierBasis, StepWorkspace
+from ergocover.bumps import bump_table
+from ergocover.errors import ConfigurationError
 from ergocover.metric import ErgodicMetric
 from ergocover.obstacles import ObstacleSet
-from ergocover.safety import clip_to_bound, filter_step, reflect_walls
+from ergocover.safety import clip_to_bound, filter_velocities, reach_squared, reflect_walls
 
 FloatArray = NDArray[np.float64]
 
 # |V*| below this counts as a vanishing blend (fields cancelling) and triggers the fallback.
 _VANISH_TOL = 1e-12
+# Step kernels of FirstOrderController.
+KERNELS = ("numpy", "numba")
+# Up to this many agents the inter-agent pairs are found densely (N x N); above, by a cell grid.
+_DENSE_AGENTS = 48
+# Candidate pairs use a radius this much larger than the influence radius (see avoidance).
+_LOOSE = 1.0 + 1e-9
 
 
 @dataclass
@@ -61,11 +69,86 @@ def ergodic_direction(b: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
     symmetry breaks. Returns ``p`` and the mask of agents where that default was used.
     """
     n = b.shape[1]
-    norm = np.sqrt(np.einsum("ni,ni->n", b, b))
+    norm = np.sqrt(_dot_rows(b, b))
+    if norm.size and norm.min() > 0.0:  # the common case: no B_j vanishes
+        return b / norm[:, None], np.zeros(norm.shape, dtype=bool)
     zero = ~(norm > 0.0)
     default = -np.ones(n) / np.sqrt(n)
     p = np.where(zero[:, None], default, b / np.where(zero, 1.0, norm)[:, None])
     return p, zero
+
+
+def _dot_rows(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Dot products over the last axis (rows of ``(N, n)`` arrays)."""
+    x = a * b
+    if x.shape[-1] == 1:
+        return x[..., 0].copy()
+    out = x[..., 0] + x[..., 1]
+    for i in range(2, x.shape[-1]):
+        out += x[..., i]
+    return out
+
+
+@dataclass
+class FirstOrderStats(ControllerStats):
+    """:class:`ControllerStats` of :class:`FirstOrderController`, plus moving obstacles.
+
+    Attributes
+    ----------
+    cornered
+        Agent-steps in which the moving-obstacle filter found no admissible step (see
+        :func:`ergocover.escape.filter_step_moving`).
+    """
+
+    cornered: int = 0
+
+
+class _Geometry:
+    """Constants of one obstacle set and avoidance options, computed once, not every step."""
+
+    def __init__(self, obs: ObstacleSet, opts: AvoidanceOptions | None, step: float) -> None:
+        self.obstacles = obs
+        self.options = opts
+        self.keepout = np.asarray(obs.keepout, dtype=float)
+        self.influence = np.asarray(obs.influence, dtype=float)
+        self.m_static = int(self.keepout.shape[0])
+        self.reach_sq = reach_squared(self.keepout, step)
+        self.outer_sq = self.influence**2 * _LOOSE
+        keep = band = 0.0
+        if opts is not None:
+            keep = opts.agent_radius + opts.agent_margin
+            band = keep + opts.agent_band
+        self.agent_outer = band
+        # bump constants: static obstacles, then one column shared by all agent-obstacles
+        self.table = bump_table(np.append(self.keepout, keep), np.append(self.influence, band))
+        self.table_static = np.ascontiguousarray(self.table[:, : self.m_static])
+
+
+class _Buffers:
+    """Per-agent-count buffers of the numpy step."""
+
+    def __init__(self, basis: FourierBasis, geo: _Geometry, n_agents: int, dense: bool) -> None:
+        m_static = geo.m_static
+        self.n_agents = n_agents
+        self.spectral = StepWorkspace(basis, n_agents)
+        self.s_k = np.empty(basis.shape)
+        self.dense = dense
+        if dense:
+            # centres of the static obstacles followed by the agents, and per-column constants
+            width = m_static + n_agents
+            self.centers = np.empty((width, basis.ndim))
+            self.centers_src: FloatArray | None = None
+            outer_sq = np.concatenate(
+                [geo.outer_sq, np.full(n_agents, geo.agent_outer**2 * _LOOSE)]
+            )
+            # per (agent, column) thresholds; -1 on the agent's own column excludes it
+            self.outer_sq = np.repeat(outer_sq[None, :], n_agents, axis=0)
+            self.outer_sq[np.arange(n_agents), m_static + np.arange(n_agents)] = -1.0
+            self.column = np.concatenate([np.arange(m_static), np.full(n_agents, m_static)]).astype(
+                np.intp
+            )
+            self.table = np.ascontiguousarray(geo.table[:, self.column])
+            self.r = np.empty((n_agents, width, basis.ndim))
 
 
 @dataclass
@@ -89,6 +172,10 @@ class FirstOrderController:
     avoidance
         Avoidance options, or ``None`` for the plain Mathew & Mezić law (the baseline), which
         only reflects at the walls.
+    kernel
+        ``"numpy"`` (default) or ``"numba"``: the compiled step of
+        :mod:`ergocover.kernels_numba` (the ``fast`` extra). Both compute the same law; they
+        agree per step to rounding.
     """
 
     order: ClassVar[int] = 1
@@ -99,17 +186,27 @@ class FirstOrderController:
     dt: float
     obstacles: ObstacleSet | None = None
     avoidance: AvoidanceOptions | None = field(default_factory=AvoidanceOptions)
-    stats: ControllerStats = field(default_factory=ControllerStats, init=False)
+    kernel: str = "numpy"
+    stats: FirstOrderStats = field(default_factory=FirstOrderStats, init=False)
     metric: ErgodicMetric = field(init=False)
+    _geo: _Geometry | None = field(default=None, init=False, repr=False, compare=False)
+    _buf: _Buffers | None = field(default=None, init=False, repr=False, compare=False)
+    _compiled: object = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.u_max) and self.u_max > 0):
             raise ValueError(f"u_max must be finite and > 0, got {self.u_max}")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt must be finite and > 0, got {self.dt}")
+        if self.kernel not in KERNELS:
+            raise ConfigurationError(
+                f"unknown step kernel {self.kernel!r}; choose one of {', '.join(KERNELS)}"
+            )
         if self.obstacles is None:
             self.obstacles = ObstacleSet.from_obstacles([], self.basis.ndim)
         self.metric = ErgodicMetric(self.basis, self.mu)
+        if self.kernel == "numba":
+            _import_numba_kernel()  # a clear ConfigurationError if numba is not installed
 
     @property
     def phi(self) -> float:
@@ -124,14 +221,19 @@ class FirstOrderController:
     def reset(self) -> None:
         """Forget the trajectory and the counters."""
         self.metric.reset()
-        self.stats = ControllerStats()
+        self.stats = FirstOrderStats()
 
     def gradient_B(self, positions: FloatArray) -> FloatArray:
         """``B_j`` of eq. 16 at ``positions`` for the current ``S_k`` (no state change)."""
         tables = self.basis.tables(positions)
         return self.basis.contract_gradient(self.metric.weighted_S(), tables)
 
-    def step(self, positions: ArrayLike, obstacle_centers: ArrayLike | None = None) -> FloatArray:
+    def step(
+        self,
+        positions: ArrayLike,
+        obstacle_centers: ArrayLike | None = None,
+        next_centers: ArrayLike | None = None,
+    ) -> FloatArray:
         """Advance the metric by one period and return the controls for the next one.
 
         Parameters
@@ -140,6 +242,11 @@ class FirstOrderController:
             Measured positions ``(N, n)`` at the current time.
         obstacle_centers
             Current obstacle centres ``(M, n)``; defaults to the static ones.
+        next_centers
+            Obstacle centres one period later, for moving obstacles. When given (and the
+            safety filter is on), the step is made safe against the keep-out balls at these
+            positions by :func:`ergocover.escape.filter_step_moving` instead of the static
+            filter.
 
         Returns
         -------
@@ -149,53 +256,178 @@ class FirstOrderController:
         x = np.asarray(positions, dtype=float)
         if x.ndim != 2 or x.shape[1] != self.basis.ndim:
             raise ValueError(f"positions must have shape (N, {self.basis.ndim}), got {x.shape}")
-        if not np.all(np.isfinite(x)):
+        # a finite sum implies finite entries; only a non-finite sum needs the full check
+        if not np.isfinite(x.sum()) and not np.all(np.isfinite(x)):
             raise ValueError("positions contain NaN or inf")
         obs = self.obstacles
         assert obs is not None
-        centers = obs.centers if obstacle_centers is None else np.asarray(obstacle_centers, float)
+        if obstacle_centers is None:
+            centers = obs.centers
+        else:
+            centers = np.asarray(obstacle_centers, dtype=float)
+        geo = self._geometry(obs)
+        opts = self.avoidance
+        if next_centers is not None and opts is not None and opts.safety_filter:
+            return self._step_moving(x, centers, np.asarray(next_centers, dtype=float), geo)
+        if self.kernel == "numba":
+            return self._step_numba(x, centers, geo)
+        return self._step_numpy(x, centers, geo)
+
+    def _step_moving(
+        self, x: FloatArray, centers: FloatArray, centers_next: FloatArray, geo: _Geometry
+    ) -> FloatArray:
+        """The law without the static filter, then the moving-obstacle filter."""
+        from ergocover.escape import filter_step_moving
+
+        u = self._step_numpy(x, centers, geo, static_filter=False)
+        res = filter_step_moving(
+            x, u, self.dt, self.basis.domain, centers, centers_next, geo.keepout, self.u_max
+        )
+        self.stats.filter_acted += int(res.acted.sum())
+        self.stats.cornered += int(res.cornered.sum())
+        return res.velocities
+
+    # ------------------------------------------------------------------ internals
+    def _geometry(self, obs: ObstacleSet) -> _Geometry:
+        geo = self._geo
+        if geo is None or geo.obstacles is not obs or geo.options is not self.avoidance:
+            geo = _Geometry(obs, self.avoidance, self.u_max * self.dt)
+            self._geo = geo
+            self._buf = None
+            self._compiled = None
+        return geo
+
+    def _buffers(self, geo: _Geometry, n_agents: int) -> _Buffers:
+        buf = self._buf
+        if buf is None or buf.n_agents != n_agents:
+            opts = self.avoidance
+            dense = opts is not None and opts.inter_agent and 1 < n_agents <= _DENSE_AGENTS
+            buf = _Buffers(self.basis, geo, n_agents, dense)
+            self._buf = buf
+        return buf
+
+    def _step_numpy(
+        self, x: FloatArray, centers: FloatArray, geo: _Geometry, static_filter: bool = True
+    ) -> FloatArray:
+        """The numpy step; with ``static_filter=False`` the bounded control before any filter."""
+        n_agents = x.shape[0]
+        dt = self.dt
+        buf = self._buffers(geo, n_agents)
+        spec = buf.spectral
+        metric = self.metric
 
         # Authors' order: add f_k(x(t)) dt, then B_j from the updated S_k, then move.
-        tables = self.basis.tables(x)
-        self.metric.accumulate(self.basis.sum_f(tables), x.shape[0], self.dt)
-        b = self.basis.contract_gradient(self.metric.weighted_S(), tables)
+        spec.tables(x)
+        sf = spec.sum_f(dt)  # dt * sum_j f_k(x_j), as ErgodicMetric.accumulate adds it
+        np.add(metric.trajectory_sum, sf, out=metric.trajectory_sum)
+        metric.agent_time += n_agents * dt
+        metric.time += dt
+        s_k = np.multiply(metric.mu, metric.agent_time, out=buf.s_k)
+        np.subtract(metric.trajectory_sum, s_k, out=s_k)
+        b = spec.gradient(s_k)
         p, b_zero = ergodic_direction(b)
         v_opt = -p
         self.stats.steps += 1
-        self.stats.fallback += int(b_zero.sum())
+        if b_zero.any():
+            self.stats.fallback += int(b_zero.sum())
 
         opts = self.avoidance
+        upper = self.basis.domain.upper
         if opts is None:
             return reflect_walls(
-                x, clip_to_bound(self.u_max * v_opt, self.u_max), self.dt, self.basis.domain
+                x, clip_to_bound(self.u_max * v_opt, self.u_max), dt, self.basis.domain
             )
-        all_centers, inner, outer = centers, obs.keepout, obs.influence
-        if opts.inter_agent and x.shape[0] > 1:
-            keep = opts.agent_radius + opts.agent_margin
-            all_centers = np.concatenate([centers, x])
-            inner = np.concatenate([inner, np.full(x.shape[0], keep)])
-            outer = np.concatenate([outer, np.full(x.shape[0], keep + opts.agent_band)])
-        bl = blend(
-            x,
-            v_opt,
-            p,
-            all_centers,
-            inner,
-            outer,
-            opts.bump,
-            exclude_self=all_centers is not centers,
-        )
-        norm = np.sqrt(np.einsum("ni,ni->n", bl.direction, bl.direction))
-        vanish = norm <= _VANISH_TOL
-        direction = bl.direction / np.where(vanish, 1.0, norm)[:, None]
-        if np.any(vanish):
-            fb = fallback_direction(x, p, centers, obs.keepout)
-            direction = np.where(vanish[:, None], fb, direction)
-            self.stats.fallback += int(vanish.sum())
+        m_static = geo.m_static
+        inter = opts.inter_agent and n_agents > 1
+        # --- (agent, obstacle) pairs within an influence radius
+        if buf.dense:
+            cc = buf.centers
+            if buf.centers_src is not centers:
+                cc[:m_static] = centers
+                buf.centers_src = centers if obstacle_static(centers, geo) else None
+            cc[m_static:] = x
+            r = np.subtract(x[:, None, :], cc[None, :, :], out=buf.r)
+            q = _dot_last3(r)
+            near = q < buf.outer_sq
+            q_static = q[:, :m_static]
+            if near.any():
+                jj, kk = np.nonzero(near)
+                direction, _ = blend_pairs(
+                    v_opt, p, jj, r[jj, kk], q[jj, kk], buf.table[:, kk], opts.bump
+                )
+            else:
+                direction = None
+        else:
+            r = x[:, None, :] - centers[None, :, :]
+            q_static = _dot_last3(r)
+            jj, kk = np.nonzero(q_static < geo.outer_sq)
+            rp, qp, tab = r[jj, kk], q_static[jj, kk], geo.table_static[:, kk]
+            if inter:
+                a, bb, r_ab, q_ab = agent_pairs(x, geo.agent_outer, upper)
+                if a.size:
+                    col = geo.table[:, m_static : m_static + 1]
+                    jj = np.concatenate([jj, a, bb])
+                    rp = np.concatenate([rp, r_ab, -r_ab])
+                    qp = np.concatenate([qp, q_ab, q_ab])
+                    tab = np.concatenate([tab, np.broadcast_to(col, (5, 2 * a.size))], axis=1)
+            if jj.size:
+                direction, _ = blend_pairs(v_opt, p, jj, rp, qp, tab, opts.bump)
+            else:
+                direction = None
+        if direction is None:
+            # no pair within an influence radius: V* = V_opt, already a unit vector
+            direction = v_opt
+        else:
+            # --- normalise V*, with the deterministic fallback where it vanishes
+            norm = np.sqrt(_dot_rows(direction, direction))
+            if norm.min() <= _VANISH_TOL:
+                vanish = norm <= _VANISH_TOL
+                direction = direction / np.where(vanish, 1.0, norm)[:, None]
+                fb = fallback_direction(x, p, centers, geo.keepout)
+                direction = np.where(vanish[:, None], fb, direction)
+                self.stats.fallback += int(vanish.sum())
+            else:
+                direction = direction / norm[:, None]
         u = clip_to_bound(self.u_max * direction, self.u_max)  # eq. 24
+        if not static_filter:
+            return u
         if not opts.safety_filter:
-            return reflect_walls(x, u, self.dt, self.basis.domain)
-        res = filter_step(x, u, self.dt, self.basis.domain, centers, obs.keepout)
-        self.stats.filter_acted += int(res.acted.sum())
-        self.stats.filter_held += int(res.held.sum())
+            return reflect_walls(x, u, dt, self.basis.domain)
+        res = filter_velocities(
+            x, u, dt, upper, centers, geo.keepout, center_sq=q_static, reach_sq=geo.reach_sq
+        )
+        if res.acted.any():
+            self.stats.filter_acted += int(res.acted.sum())
+            self.stats.filter_held += int(res.held.sum())
         return res.velocities
+
+    def _step_numba(self, x: FloatArray, centers: FloatArray, geo: _Geometry) -> FloatArray:
+        stepper = self._compiled
+        if stepper is None or getattr(stepper, "n_agents", None) != x.shape[0]:
+            stepper = _import_numba_kernel().NumbaStep(self, geo, x.shape[0])
+            self._compiled = stepper
+        return stepper.step(x, centers)  # type: ignore[attr-defined]
+
+
+def _import_numba_kernel() -> Any:
+    """:mod:`ergocover.kernels_numba`, imported on first use (numba is optional)."""
+    try:
+        from ergocover import kernels_numba
+    except ImportError as err:
+        if err.name is not None and err.name.split(".")[0] == "numba":
+            raise ConfigurationError(
+                "the 'numba' step kernel needs the optional numba package; install it with "
+                "`pip install 'ergocover[fast]'`, or use the 'numpy' kernel"
+            ) from None
+        raise
+    return kernels_numba
+
+
+def obstacle_static(centers: FloatArray, geo: _Geometry) -> bool:
+    """Whether ``centers`` is the static centre array of the obstacle set (not a moving copy)."""
+    return centers is geo.obstacles.centers
+
+
+def _dot_last3(r: FloatArray) -> FloatArray:
+    """``|r|^2`` over the last axis of an ``(N, M, n)`` array."""
+    return _dot_rows(r, r)

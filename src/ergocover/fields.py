@@ -20,6 +20,19 @@ FloatArray = NDArray[np.float64]
 
 # |F| below this fraction of |r|^2 counts as a head-on approach.
 HEAD_ON_TOL = 1e-9
+# Below this |F| / |r|^2 the field is recomputed from the tangent part of p (cancellation).
+_CANCEL_TOL = 1e-6
+
+
+def _dot_last(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``sum_i a[..., i] b[..., i]`` for arrays of the same shape (no broadcasting copies)."""
+    x = a * b
+    if x.shape[-1] == 1:
+        return x[..., 0].copy()
+    out = x[..., 0] + x[..., 1]
+    for i in range(2, x.shape[-1]):
+        out += x[..., i]
+    return out
 
 
 def panagou_field(r: FloatArray, p: FloatArray) -> FloatArray:
@@ -33,10 +46,20 @@ def panagou_field(r: FloatArray, p: FloatArray) -> FloatArray:
         Orientations, shape ``(..., n)`` (broadcast over ``M``).
     """
     pe = p[..., None, :]
-    pr = np.einsum("...mi,...mi->...m", r, np.broadcast_to(pe, r.shape))
-    rr = np.einsum("...mi,...mi->...m", r, r)
-    lam = (pr >= 0).astype(float)
-    return np.asarray((lam * pr)[..., None] * r - pe * rr[..., None])
+    return panagou_field_flat(r, np.broadcast_to(pe, r.shape))
+
+
+def panagou_field_flat(r: FloatArray, p: FloatArray) -> FloatArray:
+    """Eq. 22-23 for matching arrays ``r`` and ``p`` of the same shape ``(..., n)``.
+
+    This is :func:`panagou_field` without the broadcast over obstacles: one orientation per
+    relative position, as the pair lists of the blend use it.
+    """
+    pr = _dot_last(r, p)
+    rr = _dot_last(r, r)
+    # lambda (p^T r) with lambda = [p^T r >= 0] is max(p^T r, 0)
+    lpr = np.maximum(pr, 0.0)
+    return np.asarray(lpr[..., None] * r - p * rr[..., None])
 
 
 def head_on_tangent(r: FloatArray) -> FloatArray:
@@ -46,15 +69,15 @@ def head_on_tangent(r: FloatArray) -> FloatArray:
     with ``r``, made orthogonal to ``r``.
     """
     n = r.shape[-1]
-    norm = np.sqrt(np.einsum("...i,...i->...", r, r))
+    norm = np.sqrt(_dot_last(r, r))
     safe = np.where(norm > 0, norm, 1.0)[..., None]
     rh = np.where(norm[..., None] > 0, r / safe, np.eye(n)[0])
     if n == 2:
         return np.stack([-rh[..., 1], rh[..., 0]], axis=-1)
     axis = np.argmin(np.abs(rh), axis=-1)
     e = np.eye(n)[axis]
-    t = e - np.einsum("...i,...i->...", e, rh)[..., None] * rh
-    return np.asarray(t / np.sqrt(np.einsum("...i,...i->...", t, t))[..., None])
+    t = e - _dot_last(e, rh)[..., None] * rh
+    return np.asarray(t / np.sqrt(_dot_last(t, t))[..., None])
 
 
 def unit_field(r: FloatArray, p: FloatArray) -> FloatArray:
@@ -63,12 +86,64 @@ def unit_field(r: FloatArray, p: FloatArray) -> FloatArray:
     Where it vanishes (head-on), :func:`head_on_tangent` is used; there ``p^T t = 0`` so eq. 26
     still holds.
     """
-    f = panagou_field(r, p)
-    fn = np.sqrt(np.einsum("...i,...i->...", f, f))
-    rr = np.einsum("...i,...i->...", r, r)
+    return unit_field_flat(r, np.broadcast_to(p[..., None, :], r.shape))
+
+
+def unit_field_flat(r: FloatArray, p: FloatArray) -> FloatArray:
+    """:func:`unit_field` for matching arrays ``r`` and ``p`` of the same shape ``(..., n)``.
+
+    Far from head-on (``|F| > 1e-6 |r|^2``, almost always) this is ``F / |F|``. Closer to
+    head-on the radial part of ``(p^T r) r - p |r|^2`` is lost to cancellation, so there the
+    direction is computed as ``-p_t / |p_t|`` with ``p_t`` the part of ``p`` tangent to the
+    sphere through ``x`` (projected twice, so it is tangent to rounding). Within the head-on
+    band the deterministic tangent, oriented so that ``p^T t <= 0``, is used.
+    """
+    f = panagou_field_flat(r, p)
+    fn = np.sqrt(_dot_last(f, f))
+    rr = _dot_last(r, r)
+    fine = fn > _CANCEL_TOL * rr
+    if fine.all():
+        return np.asarray(f / fn[..., None])
     ok = fn > HEAD_ON_TOL * rr
     unit = f / np.where(ok, fn, 1.0)[..., None]
-    return np.where(ok[..., None], unit, head_on_tangent(r))
+    near = ok & ~fine & (_dot_last(r, p) >= 0)
+    if near.any():
+        rn, pn, rrn = r[near], p[near], rr[near]
+        pt = pn - (_dot_last(pn, rn) / rrn)[:, None] * rn
+        pt -= (_dot_last(pt, rn) / rrn)[:, None] * rn
+        unit[near] = -pt / np.sqrt(_dot_last(pt, pt))[:, None]
+    bad = ~ok
+    if bad.any():
+        t = head_on_tangent(r[bad])
+        flip = _dot_last(t, p[bad]) > 0
+        unit[bad] = np.where(flip[:, None], -t, t)
+    return np.asarray(unit)
+
+
+def unit_field_components(r: list[FloatArray], p: list[FloatArray]) -> list[FloatArray]:
+    """:func:`unit_field_flat` on component arrays: ``r[i]``, ``p[i]`` are 1-D, one per axis.
+
+    The same arithmetic, but every operation runs over one contiguous array of pairs, which is
+    what the blend uses for long pair lists.
+    """
+    n = len(r)
+    pr = r[0] * p[0]
+    rr = r[0] * r[0]
+    for i in range(1, n):
+        pr += r[i] * p[i]
+        rr += r[i] * r[i]
+    lpr = np.maximum(pr, 0.0)
+    f = [lpr * r[i] - p[i] * rr for i in range(n)]
+    fsq = f[0] * f[0]
+    for i in range(1, n):
+        fsq += f[i] * f[i]
+    fn = np.sqrt(fsq)
+    if (fn > _CANCEL_TOL * rr).all():
+        inv = 1.0 / fn
+        return [fi * inv for fi in f]
+    # rare: near head-on entries; use the row form for them
+    rows = unit_field_flat(np.stack(r, axis=1), np.stack(p, axis=1))
+    return [np.ascontiguousarray(rows[:, i]) for i in range(n)]
 
 
 def panagou_jacobian(r: FloatArray, p: FloatArray) -> FloatArray:
@@ -93,8 +168,8 @@ def unit_field_jacobian(r: FloatArray, p: FloatArray) -> FloatArray:
     Zero where the field vanishes (the head-on tangent is locally constant by convention).
     """
     f = panagou_field(r[..., None, :], p)[..., 0, :]
-    fn = np.sqrt(np.einsum("...i,...i->...", f, f))
-    rr = np.einsum("...i,...i->...", r, r)
+    fn = np.sqrt(_dot_last(f, f))
+    rr = _dot_last(r, r)
     ok = fn > HEAD_ON_TOL * rr
     safe = np.where(ok, fn, 1.0)
     fh = f / safe[..., None]

@@ -117,17 +117,34 @@ class ObstacleSet:
         )
 
 
+def _as_float(a: ArrayLike) -> FloatArray:
+    if type(a) is np.ndarray and a.dtype == np.float64:
+        return a
+    return np.asarray(a, dtype=float)
+
+
 def center_distances(points: ArrayLike, centers: ArrayLike) -> FloatArray:
     """Distances ``|x_j - c_i|``, shape ``(N, M)``."""
-    x = np.asarray(points, dtype=float)
-    c = np.asarray(centers, dtype=float)
-    diff = x[:, None, :] - c[None, :, :]
-    return np.sqrt(np.einsum("nmi,nmi->nm", diff, diff))
+    x = _as_float(points)
+    c = _as_float(centers)
+    if x.shape[0] * c.shape[0] < 256:
+        diff = x[:, None, :] - c[None, :, :]
+        diff *= diff
+        sq = diff.sum(axis=-1)
+    else:  # per axis, without the (N, M, n) temporary
+        sq = np.zeros((x.shape[0], c.shape[0]))
+        for i in range(x.shape[1]):
+            d = np.subtract.outer(x[:, i], c[:, i])
+            d *= d
+            sq += d
+    return np.sqrt(sq, out=sq)
 
 
 def clearance(points: ArrayLike, centers: ArrayLike, radii: ArrayLike) -> FloatArray:
     """Signed distance from each point to each obstacle surface, ``(N, M)``; negative inside."""
-    return center_distances(points, centers) - np.asarray(radii, dtype=float)[None, :]
+    out = center_distances(points, centers)
+    out -= _as_float(radii)
+    return out
 
 
 def min_clearance(points: ArrayLike, centers: ArrayLike, radii: ArrayLike) -> float:

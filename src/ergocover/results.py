@@ -186,7 +186,7 @@ CHECKPOINT = "checkpoint.npz"
 def save_checkpoint(folder: Path, state: dict[str, Any]) -> Path:
     """Write the engine state to ``folder/checkpoint.npz`` atomically."""
     path = Path(folder) / CHECKPOINT
-    arrays = {k: np.asarray(v) for k, v in state.items()}
+    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in state.items()}
     try:
         atomic_write(path, lambda fh: np.savez(fh, **arrays))
     except OSError as err:

@@ -1,0 +1,439 @@
+"""The benchmark cases of issue 5 (see ``python -m benchmarks --help``)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.naive import NaiveFirstOrder, naive_mu
+
+Result = dict[str, Any]
+
+# Ten fixed, non-overlapping obstacles in the unit square (case 2).
+TEN_OBSTACLES = [
+    {"center": c, "radius": r}
+    for c, r in [
+        ([0.5, 0.5], 0.10),
+        ([0.2, 0.3], 0.05),
+        ([0.7, 0.2], 0.08),
+        ([0.3, 0.8], 0.05),
+        ([0.8, 0.75], 0.07),
+        ([0.12, 0.62], 0.06),
+        ([0.45, 0.12], 0.05),
+        ([0.88, 0.45], 0.05),
+        ([0.6, 0.9], 0.04),
+        ([0.35, 0.5], 0.04),
+    ]
+]
+
+
+def stats(samples: list[float]) -> dict[str, float]:
+    """Median, quartiles, min and max of a list of timings."""
+    a = np.asarray(samples, dtype=float)
+    return {
+        "median": float(np.median(a)),
+        "q1": float(np.percentile(a, 25)),
+        "q3": float(np.percentile(a, 75)),
+        "min": float(a.min()),
+        "max": float(a.max()),
+        "repeats": int(a.size),
+    }
+
+
+def _has_kernel_field() -> bool:
+    from ergocover.controllers import FirstOrderController
+
+    return "kernel" in {f.name for f in dataclasses.fields(FirstOrderController)}
+
+
+def _numba_available() -> bool:
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return _has_kernel_field()
+
+
+def _prepare(name: str, overrides: list[str]) -> Any:
+    from ergocover.api import prepare
+
+    return prepare(name, overrides)
+
+
+def _scenario_problem(data: dict[str, Any]) -> Any:
+    from ergocover.build import build_problem
+    from ergocover.scenario import scenario_from_dict
+
+    return build_problem(scenario_from_dict(data))
+
+
+def _fig3_dict(overrides: dict[str, Any]) -> dict[str, Any]:
+    from ergocover.scenario import load_scenario_dict
+
+    data, _, _ = load_scenario_dict("paper-fig3")
+    for dotted, value in overrides.items():
+        node = data
+        keys = dotted.split(".")
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+        node[keys[-1]] = value
+    return data
+
+
+def time_engine(make_problem: Callable[[], Any], repeats: int, kernel: str | None = None) -> Any:
+    """Per-step wall time of :func:`ergocover.engine.simulate` (problem building excluded)."""
+    from ergocover.engine import simulate
+
+    samples = []
+    steps = 0
+    for _ in range(repeats):
+        problem = make_problem()
+        if kernel is not None:
+            problem.controller = dataclasses.replace(problem.controller, kernel=kernel)
+        steps = problem.scenario.simulation.steps
+        t0 = time.perf_counter()
+        simulate(problem)
+        samples.append((time.perf_counter() - t0) / steps * 1e6)
+    return stats(samples), steps
+
+
+def time_controller(
+    make_problem: Callable[[], Any], steps: int, repeats: int, kernel: str | None = None
+) -> dict[str, float]:
+    """Per-step wall time of the bare loop ``u = ctrl.step(x); x = x + u dt``."""
+    samples = []
+    for _ in range(repeats):
+        problem = make_problem()
+        ctrl = problem.controller
+        if kernel is not None:
+            ctrl = dataclasses.replace(ctrl, kernel=kernel)
+        x = problem.initial_positions.copy()
+        dt = ctrl.dt
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            x = x + ctrl.step(x) * dt
+        samples.append((time.perf_counter() - t0) / steps * 1e6)
+    return stats(samples)
+
+
+def time_naive(make_problem: Callable[[], Any], steps: int, repeats: int) -> dict[str, float]:
+    """Per-step wall time of the tensor reference on the same problem."""
+    samples = []
+    for _ in range(repeats):
+        problem = make_problem()
+        c = problem.controller
+        ref = NaiveFirstOrder(c.basis, c.mu, c.u_max, c.dt, problem.obstacles, c.avoidance)
+        x = problem.initial_positions.copy()
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            x = x + ref.step(x) * c.dt
+        samples.append((time.perf_counter() - t0) / steps * 1e6)
+    return stats(samples)
+
+
+def check_against_naive(make_problem: Callable[[], Any], steps: int = 20) -> float:
+    """Largest difference of the controls of the controller and the reference, same states."""
+    problem = make_problem()
+    c = problem.controller
+    ref = NaiveFirstOrder(c.basis, c.mu, c.u_max, c.dt, problem.obstacles, c.avoidance)
+    x = problem.initial_positions.copy()
+    worst = 0.0
+    for _ in range(steps):
+        u = c.step(x)
+        worst = max(worst, float(np.abs(u - ref.step(x)).max()))
+        x = x + u * c.dt
+    return worst
+
+
+def _entry(case: str, name: str, unit: str, timing: dict[str, float], **extra: Any) -> Result:
+    out: Result = {"case": case, "name": name, "unit": unit, **timing}
+    out.update(extra)
+    return out
+
+
+def _with_ref(entry: Result, ref: dict[str, float]) -> Result:
+    entry["reference_median"] = ref["median"]
+    entry["reference"] = ref
+    entry["speedup"] = ref["median"] / entry["median"]
+    return entry
+
+
+# ---------------------------------------------------------------------------- case 1
+def case1(quick: bool) -> list[Result]:
+    """paper-fig3, simulation only: 4 agents, 50x50 modes, 5000 steps, 4 obstacles."""
+    reps = 3 if quick else 7
+    make = lambda: _prepare("paper-fig3", [])  # noqa: E731
+    ref_steps = 300 if quick else 1000
+    ref = time_naive(make, ref_steps, 3)
+    err = check_against_naive(make)
+    out = []
+    eng, steps = time_engine(make, reps)
+    out.append(
+        _with_ref(
+            _entry("1", "paper-fig3 engine (numpy)", "us/step", eng, steps=steps, target=40.0),
+            ref,
+        )
+    )
+    out[-1]["max_abs_diff_vs_reference_20_steps"] = err
+    bare = time_controller(make, 5000, reps)
+    out.append(_with_ref(_entry("1", "paper-fig3 controller loop (numpy)", "us/step", bare), ref))
+    if _numba_available():
+        time_controller(make, 5, 1, kernel="numba")  # compile (cached on disk)
+        eng_nb, _ = time_engine(make, reps, kernel="numba")
+        out.append(
+            _with_ref(_entry("1", "paper-fig3 engine (numba)", "us/step", eng_nb, target=15.0), ref)
+        )
+        bare_nb = time_controller(make, 5000, reps, kernel="numba")
+        out.append(
+            _with_ref(_entry("1", "paper-fig3 controller loop (numba)", "us/step", bare_nb), ref)
+        )
+    else:
+        out.append({"case": "1", "name": "paper-fig3 (numba)", "skipped": "numba kernel n/a"})
+    return out
+
+
+# ---------------------------------------------------------------------------- case 2
+def case2(quick: bool) -> list[Result]:
+    """N = 16, 64, 256, 1024 agents, 50x50 modes, 10 obstacles."""
+    out = []
+    medians = {}
+    for n_agents, steps in ((16, 2000), (64, 1000), (256, 400), (1024, 150)):
+        if quick:
+            steps = max(steps // 4, 30)
+        data = _fig3_dict(
+            {
+                "agents.positions": None,
+                "agents.count": n_agents,
+                "obstacles": TEN_OBSTACLES,
+                "simulation.duration": steps * 0.001,
+                "simulation.record_every": 10,
+            }
+        )
+        make = lambda d=data: _scenario_problem(d)  # noqa: E731
+        eng, _ = time_engine(make, 3)
+        ref_steps = max(3, min(steps, 20000 // n_agents))
+        ref = time_naive(make, ref_steps, 1 if n_agents >= 256 else 2)
+        e = _with_ref(
+            _entry("2", f"N={n_agents} agents, 10 obstacles", "us/step", eng, steps=steps), ref
+        )
+        if n_agents == 1024:
+            e["target"] = 2000.0
+        out.append(e)
+        medians[n_agents] = eng["median"]
+    growth = medians[1024] / medians[256]
+    out.append(
+        {
+            "case": "2",
+            "name": "growth t(1024)/t(256)",
+            "unit": "ratio",
+            "median": growth,
+            "target": 4.5,
+        }
+    )
+    return out
+
+
+# ---------------------------------------------------------------------------- case 3
+def case3(quick: bool) -> list[Result]:
+    """Modes m = 10, 25, 50, 100 in 2-D and m = 20 in 3-D, 4 agents."""
+    out = []
+    steps = 500 if quick else 2000
+    medians = {}
+    for m in (10, 25, 50, 100):
+        data = _fig3_dict(
+            {
+                "basis.modes": m,
+                "target.resolution": max(100, m),
+                "simulation.duration": steps * 0.001,
+            }
+        )
+        make = lambda d=data: _scenario_problem(d)  # noqa: E731
+        eng, _ = time_engine(make, 3)
+        ref = time_naive(make, max(20, steps // (m * m // 100 + 1)), 2)
+        out.append(_with_ref(_entry("3", f"2-D m={m} ({m * m} modes)", "us/step", eng), ref))
+        medians[m] = eng["median"]
+    for lo, hi in ((25, 50), (50, 100)):
+        out.append(
+            {
+                "case": "3",
+                "name": f"t(m={hi})/t(m={lo}) vs mode ratio {(hi * hi) / (lo * lo):g}",
+                "unit": "ratio",
+                "median": medians[hi] / medians[lo],
+                "target": (hi * hi) / (lo * lo),
+            }
+        )
+    data3 = {
+        "name": "bench-3d",
+        "domain": {"lengths": [1.0, 1.0, 1.0]},
+        "basis": {"modes": 20},
+        "target": {"resolution": 40},
+        "agents": {
+            "positions": [[0.1, 0.1, 0.1], [0.9, 0.2, 0.5], [0.3, 0.8, 0.7], [0.6, 0.6, 0.1]]
+        },
+        "obstacles": [
+            {"center": [0.5, 0.5, 0.5], "radius": 0.15},
+            {"center": [0.2, 0.7, 0.3], "radius": 0.1},
+            {"center": [0.8, 0.3, 0.8], "radius": 0.1},
+            {"center": [0.3, 0.2, 0.7], "radius": 0.08},
+        ],
+        "simulation": {"dt": 0.001, "duration": steps * 0.001},
+    }
+    make3 = lambda: _scenario_problem(data3)  # noqa: E731
+    eng3, _ = time_engine(make3, 3)
+    ref3 = time_naive(make3, 50, 2)
+    out.append(_with_ref(_entry("3", "3-D m=20 (8000 modes)", "us/step", eng3), ref3))
+    return out
+
+
+# ---------------------------------------------------------------------------- case 4
+def case4(quick: bool) -> list[Result]:
+    """mu_k of a 1024x1024 grid (2-D, 50 modes) and a 128^3 grid (3-D, 20 modes)."""
+    from ergocover.basis import FourierBasis
+    from ergocover.densities import mu_from_grid
+    from ergocover.domain import Domain
+
+    out = []
+    rng = np.random.default_rng(0)
+    for shape, modes, target in (((1024, 1024), 50, 0.2), ((128, 128, 128), 20, None)):
+        basis = FourierBasis(Domain((1.0,) * len(shape)), modes)
+        grid = rng.random(shape)
+        samples = []
+        for _ in range(3 if quick else 7):
+            t0 = time.perf_counter()
+            mu = mu_from_grid(grid, basis)
+            samples.append(time.perf_counter() - t0)
+        ref_samples = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            mu_ref = naive_mu(grid, basis)
+            ref_samples.append(time.perf_counter() - t0)
+        e = _with_ref(
+            _entry("4", f"mu_k of {'x'.join(map(str, shape))} grid", "s", stats(samples)),
+            stats(ref_samples),
+        )
+        e["max_abs_diff_vs_reference"] = float(np.abs(mu - mu_ref).max())
+        if target is not None:
+            e["target"] = target
+        out.append(e)
+    return out
+
+
+# ---------------------------------------------------------------------------- case 5
+def case5(quick: bool) -> list[Result]:
+    """The whole command ``ergocover run paper-fig3 --quiet --out DIR --force``, plots included."""
+    samples = []
+    env = dict(os.environ, MPLBACKEND="Agg")
+    for _ in range(1 if quick else 3):
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = [sys.executable, "-m", "ergocover", "run", "paper-fig3", "--quiet"]
+            cmd += ["--out", str(Path(tmp) / "out"), "--force"]
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False)
+            samples.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                return [
+                    {
+                        "case": "5",
+                        "name": "ergocover run paper-fig3",
+                        "error": proc.stderr[-500:],
+                    }
+                ]
+    return [_entry("5", "ergocover run paper-fig3 (CLI, plots)", "s", stats(samples), target=3.0)]
+
+
+# ---------------------------------------------------------------------------- case 6
+def case6(quick: bool) -> list[Result]:
+    """Second-order paper-fig7 and moving-obstacle paper-dynamic, once they exist."""
+    from ergocover.scenario import builtin_names
+
+    out: list[Result] = []
+    names = builtin_names()
+    for name in ("paper-fig7", "paper-dynamic"):
+        if name not in names:
+            out.append({"case": "6", "name": name, "skipped": "scenario does not exist yet"})
+            continue
+        try:
+            make = lambda n=name: _prepare(n, ["simulation.duration=0.5"] if quick else [])  # noqa: E731
+            eng, steps = time_engine(make, 1 if quick else 3)
+        except Exception as err:  # a scenario of another issue may not run yet
+            out.append({"case": "6", "name": name, "skipped": f"{type(err).__name__}: {err}"})
+            continue
+        out.append(_entry("6", f"{name} engine", "us/step", eng, steps=steps))
+    return out
+
+
+# ---------------------------------------------------------------------------- case 7
+_RSS_SCRIPT = """
+import resource, sys, time
+from ergocover.api import prepare
+from ergocover.engine import simulate
+steps = int(sys.argv[1])
+p = prepare("paper-fig3", ["agents.positions=null", "agents.count=16",
+                           "simulation.record_every=100", f"simulation.duration={steps}e-3"])
+def hwm():
+    # VmHWM is the peak RSS of this process image; ru_maxrss (below) also keeps the parent's
+    # peak at fork time on Linux, so it can only be trusted when the parent was smaller
+    try:
+        for line in open("/proc/self/status"):
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return -1
+base = hwm()
+t0 = time.perf_counter()
+r = simulate(p)
+wall = time.perf_counter() - t0
+peak = hwm()
+print(base, peak, wall, r.positions.shape[0], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def case7(quick: bool, rss_steps: int | None) -> list[Result]:
+    """Peak RSS of a 1,000,000-step run of 16 agents with record_every: 100 (subprocess)."""
+    steps = rss_steps if rss_steps is not None else (20_000 if quick else 1_000_000)
+    proc = subprocess.run(
+        [sys.executable, "-c", _RSS_SCRIPT, str(steps)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if proc.returncode != 0:
+        return [{"case": "7", "name": "peak RSS", "error": proc.stderr[-500:]}]
+    base, peak, wall, records, maxrss = proc.stdout.split()
+    if int(peak) < 0:  # no /proc: fall back to ru_maxrss
+        peak = maxrss
+    return [
+        {
+            "case": "7",
+            "name": f"peak RSS, {steps} steps x 16 agents, record_every 100",
+            "unit": "MB",
+            "median": int(peak) / 1024.0,
+            "rss_before_run_mb": int(base) / 1024.0,
+            "ru_maxrss_mb": int(maxrss) / 1024.0,
+            "wall_s": float(wall),
+            "us_per_step": float(wall) / steps * 1e6,
+            "records": int(records),
+            "target": 300.0,
+            "note": "" if steps == 1_000_000 else "reduced step count (full case: --rss-steps)",
+        }
+    ]
+
+
+CASES: dict[str, Callable[[bool], list[Result]]] = {
+    "1": case1,
+    "2": case2,
+    "3": case3,
+    "4": case4,
+    "5": case5,
+    "6": case6,
+}

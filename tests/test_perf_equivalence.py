@@ -1,0 +1,212 @@
+"""The optimised step gives the numbers of the straightforward math (no timings here).
+
+The reference below evaluates ``f_k`` and ``grad f_k`` from the textbook formula as full
+``(N, K)`` / ``(N, K, n)`` tensors, and blends densely over every (agent, obstacle) pair, as
+eq. 16-18, 24-25 and 29 are written. The controller's step (separable tables, the
+angle-addition split for large tables, pair lists, the cell grid for many agents, the
+prefiltered safety filter) must agree with it to 1e-12.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from ergocover.avoidance import AvoidanceOptions, agent_pairs, blend
+from ergocover.basis import FourierBasis, StepWorkspace
+from ergocover.bumps import BUMP_NAMES, bump
+from ergocover.controllers import FirstOrderController
+from ergocover.densities import Uniform, mu_coefficients
+from ergocover.domain import Domain
+from ergocover.fields import unit_field
+from ergocover.obstacles import CircularObstacle, ObstacleSet
+from ergocover.safety import filter_step
+
+LENGTHS = {2: (1.0, 1.5), 3: (1.0, 1.5, 0.8)}
+
+
+def _direct_f_grad(x: np.ndarray, lengths: tuple[float, ...], m: int) -> tuple[np.ndarray, ...]:
+    """``f_k(x_j)`` (N, K) and ``grad f_k(x_j)`` (N, K, n) from the textbook formula."""
+    n = len(lengths)
+    ks = np.array(list(itertools.product(range(m), repeat=n)), dtype=float)  # (K, n)
+    h = np.sqrt(np.prod(lengths) * np.prod(np.where(ks != 0, 0.5, 1.0), axis=1))
+    w = ks * np.pi / np.asarray(lengths)
+    ang = x[:, None, :] * w[None]
+    c, s = np.cos(ang), np.sin(ang)
+    f = np.prod(c, axis=2) / h
+    grad = np.empty(ang.shape)
+    for i in range(n):
+        grad[..., i] = -w[:, i] * s[..., i] * np.prod(np.delete(c, i, axis=2), axis=2) / h
+    return f, grad
+
+
+def _reference_step(
+    ctrl: FirstOrderController, traj: np.ndarray, agent_time: float, x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step of the law from the trajectory sum before it; returns (u, new traj, B)."""
+    basis = ctrl.basis
+    f, grad = _direct_f_grad(x, basis.domain.lengths, basis.modes)
+    traj = traj + f.sum(axis=0).reshape(basis.shape) * ctrl.dt
+    agent_time = agent_time + x.shape[0] * ctrl.dt
+    g = (basis.lambdas * (traj - agent_time * ctrl.mu)).ravel()
+    b = np.einsum("k,jki->ji", g, grad)
+    p = b / np.linalg.norm(b, axis=1, keepdims=True)
+    opts = ctrl.avoidance
+    obs = ctrl.obstacles
+    assert obs is not None
+    if opts is None:
+        u = -ctrl.u_max * p
+    else:
+        centers, inner, outer = obs.centers, obs.keepout, obs.influence
+        n_agents, m_static = x.shape[0], centers.shape[0]
+        if opts.inter_agent and n_agents > 1:
+            keep = opts.agent_radius + opts.agent_margin
+            centers = np.concatenate([centers, x])
+            inner = np.concatenate([inner, np.full(n_agents, keep)])
+            outer = np.concatenate([outer, np.full(n_agents, keep + opts.agent_band)])
+        r = x[:, None, :] - centers[None]
+        alpha = bump(opts.bump, np.linalg.norm(r, axis=2), inner[None], outer[None])
+        if centers.shape[0] > m_static:
+            alpha[np.arange(n_agents), m_static + np.arange(n_agents)] = 1.0
+        field = unit_field(r, p)
+        v = np.prod(alpha, axis=1)[:, None] * -p + np.einsum("nm,nmi->ni", 1 - alpha, field)
+        u = ctrl.u_max * v / np.linalg.norm(v, axis=1, keepdims=True)
+    u = u * (1.0 - 4.0 * np.finfo(float).eps)
+    if opts is None or not opts.safety_filter:
+        nxt = x + u * ctrl.dt
+        u = np.where((nxt < 0) | (nxt > basis.domain.upper), -u, u)
+    else:
+        u = filter_step(x, u, ctrl.dt, basis.domain, obs.centers, obs.keepout).velocities
+    return u, traj, b
+
+
+def _controller(
+    n: int, m: int, avoidance: AvoidanceOptions | None, n_obstacles: int = 3
+) -> FirstOrderController:
+    lengths = LENGTHS[n]
+    basis = FourierBasis(Domain(lengths), m)
+    mu = mu_coefficients(Uniform(), basis, resolution=2 * m)
+    rng = np.random.default_rng(7)
+    obs = []
+    for _ in range(n_obstacles):
+        c = rng.uniform(0.2, 0.8, size=n) * np.asarray(lengths)
+        obs.append(CircularObstacle(tuple(c), 0.08, margin=0.01, band=0.05))
+    return FirstOrderController(
+        basis,
+        mu,
+        u_max=5.0,
+        dt=1e-3,
+        obstacles=ObstacleSet.from_obstacles(obs, n),
+        avoidance=avoidance,
+    )
+
+
+def _states(ctrl: FirstOrderController, n_agents: int, seed: int) -> np.ndarray:
+    """Random agent positions outside every keep-out ball, some of them inside the bands."""
+    rng = np.random.default_rng(seed)
+    obs = ctrl.obstacles
+    assert obs is not None
+    upper = ctrl.basis.domain.upper
+    out = []
+    while len(out) < n_agents:
+        if len(out) % 2 == 0 and len(obs):
+            i = rng.integers(len(obs))
+            d = rng.normal(size=upper.size)
+            y = obs.centers[i] + d / np.linalg.norm(d) * rng.uniform(
+                obs.keepout[i] + 1e-3, obs.influence[i]
+            )
+        else:
+            y = rng.uniform(size=upper.size) * upper
+        dist = np.linalg.norm(obs.centers - y, axis=1) if len(obs) else np.array([np.inf])
+        if np.all((y > 0) & (y < upper)) and np.all(dist > obs.keepout + 1e-4):
+            out.append(y)
+    return np.array(out)
+
+
+CONFIGS = [
+    pytest.param(2, 12, AvoidanceOptions(), 6, id="2d-avoid-inter"),
+    pytest.param(2, 12, AvoidanceOptions(inter_agent=False), 6, id="2d-avoid"),
+    pytest.param(2, 12, None, 6, id="2d-baseline"),
+    pytest.param(2, 10, AvoidanceOptions(bump="cubic"), 80, id="2d-80-agents-grid"),
+    pytest.param(2, 20, AvoidanceOptions(bump="exponential"), 200, id="2d-200-agents-split"),
+    pytest.param(3, 6, AvoidanceOptions(), 5, id="3d-avoid-inter"),
+    pytest.param(
+        3, 6, AvoidanceOptions(bump="quadratic", safety_filter=False), 5, id="3d-nofilter"
+    ),
+    pytest.param(3, 10, AvoidanceOptions(), 60, id="3d-60-agents-grid-split"),
+]
+
+
+@pytest.mark.parametrize(("n", "m", "avoidance", "n_agents"), CONFIGS)
+def test_step_matches_reference(
+    n: int, m: int, avoidance: AvoidanceOptions | None, n_agents: int
+) -> None:
+    ctrl = _controller(n, m, avoidance)
+    traj = np.zeros(ctrl.basis.shape)
+    agent_time = 0.0
+    for step in range(4):
+        x = _states(ctrl, n_agents, seed=step)
+        u_ref, traj, b_ref = _reference_step(ctrl, traj, agent_time, x)
+        agent_time += n_agents * ctrl.dt
+        u = ctrl.step(x)
+        np.testing.assert_allclose(ctrl.metric.trajectory_sum, traj, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ctrl.gradient_B(x), b_ref, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-12 * ctrl.u_max)  # 1e-12 relative
+
+
+@pytest.mark.parametrize("n", [2, 3])
+@pytest.mark.parametrize("method", ["direct", "split"])
+@pytest.mark.parametrize("n_agents", [3, 257])
+def test_workspace_matches_direct_formula(n: int, method: str, n_agents: int) -> None:
+    m = 12 if n == 2 else 6
+    lengths = LENGTHS[n]
+    basis = FourierBasis(Domain(lengths), m)
+    rng = np.random.default_rng(3)
+    x = rng.uniform(size=(n_agents, n)) * np.asarray(lengths)
+    s_k = rng.normal(size=basis.shape)
+    ws = StepWorkspace(basis, n_agents, method)
+    assert ws.method == method
+    ws.tables(x)
+    f, grad = _direct_f_grad(x, lengths, m)
+    sf = f.sum(axis=0)  # a sum of N terms: compare to 1e-12 relative to its largest entry
+    np.testing.assert_allclose(ws.sum_f().ravel(), sf, rtol=0, atol=1e-12 * np.abs(sf).max())
+    b_ref = np.einsum("k,jki->ji", (basis.lambdas * s_k).ravel(), grad)
+    np.testing.assert_allclose(ws.gradient(s_k), b_ref, rtol=0, atol=1e-12 * np.abs(b_ref).max())
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_agent_pairs_are_all_close_pairs(n: int) -> None:
+    rng = np.random.default_rng(11)
+    upper = np.asarray(LENGTHS[n])
+    x = rng.uniform(size=(500, n)) * upper
+    x[:3] = x[3]  # coincident agents are still pairs
+    a, b, r, q = agent_pairs(x, 0.09, upper)
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    iu = np.triu_indices(x.shape[0], 1)
+    expected = {(i, j) for i, j in zip(*iu) if d[i, j] < 0.09}
+    got = {(min(i, j), max(i, j)) for i, j in zip(a.tolist(), b.tolist())}
+    assert got == expected and len(got) == a.size
+    np.testing.assert_array_equal(r, x[a] - x[b])
+    np.testing.assert_allclose(q, np.sum(r * r, axis=1), rtol=1e-15)
+
+
+@pytest.mark.parametrize("name", BUMP_NAMES)
+def test_pair_blend_matches_dense_blend(name: str) -> None:
+    # blend() only visits pairs within the influence radius; the dense formula visits all
+    rng = np.random.default_rng(5)
+    centers = rng.uniform(size=(7, 2))
+    inner = rng.uniform(0.05, 0.1, size=7)
+    outer = inner + 0.06
+    x = rng.uniform(size=(60, 2))
+    p = rng.normal(size=x.shape)
+    p /= np.linalg.norm(p, axis=1, keepdims=True)
+    bl = blend(x, -p, p, centers, inner, outer, name)
+    r = x[:, None] - centers[None]
+    alpha = bump(name, np.linalg.norm(r, axis=2), inner[None], outer[None])
+    dense = np.prod(alpha, axis=1)[:, None] * -p + np.einsum(
+        "nm,nmi->ni", 1 - alpha, unit_field(r, p)
+    )
+    np.testing.assert_allclose(bl.direction, dense, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(bl.alpha, np.prod(alpha, axis=1), rtol=1e-15)
