@@ -143,3 +143,43 @@ def test_head_on_goes_around() -> None:
     near = np.linalg.norm(x - [0.5, 0.5], axis=1) < 0.15 + 0.01 + 0.05
     assert near.any()
     assert np.abs(x[near, 0] - 0.5).max() > 0.01
+
+
+CUP = [[0.40, 0.55], [0.45, 0.47], [0.5, 0.45], [0.55, 0.47], [0.60, 0.55]]
+
+
+def _trap(escape: bool) -> Any:
+    """The canonical trap: a cup of overlapping obstacles with the target right below it."""
+    data = {
+        "basis": {"modes": 20},
+        "target": {
+            "resolution": 100,
+            "density": {
+                "kind": "gaussian_mixture",
+                "components": [{"mean": [0.5, 0.1], "cov": [[0.002, 0], [0, 0.002]]}],
+            },
+        },
+        "agents": {"positions": [[0.5, 0.6]], "u_max": 2.0},
+        "obstacles": [{"center": c, "radius": 0.06} for c in CUP],
+        "avoidance": {"inter_agent": False, "escape": escape},
+        "simulation": {"dt": 0.002, "duration": 3.0},
+    }
+    return simulate(build_problem(scenario_from_dict(data)))
+
+
+def test_escape_frees_the_canonical_trap() -> None:
+    stuck = _trap(escape=False)
+    freed = _trap(escape=True)
+    # without the escape the agent sits in the bottom of the cup for good
+    x = stuck.positions[:, 0]
+    assert np.ptp(x[stuck.t > 1.0], axis=0).max() < 1e-9
+    assert stuck.summary["stuck_events"] >= 4
+    # with it, the agent follows the cup out and reaches the target below
+    y = freed.positions[:, 0, 1]
+    assert y[freed.t > 1.0].min() < 0.2
+    assert freed.summary["escape_steps"] > 0
+    assert freed.summary["stuck_events"] < stuck.summary["stuck_events"]
+    assert freed.phi[-1] < stuck.phi[-1] / 2
+    for res in (stuck, freed):
+        assert res.summary["samples_inside_obstacles"] == 0
+        assert res.summary["min_clearance"] >= 0.01 - 1e-12

@@ -98,9 +98,12 @@ class FirstOrderStats(ControllerStats):
     cornered
         Agent-steps in which the moving-obstacle filter found no admissible step (see
         :func:`ergocover.escape.filter_step_moving`).
+    escapes
+        Agent-steps spent in the escape mode of :attr:`FirstOrderController.escaping`.
     """
 
     cornered: int = 0
+    escapes: int = 0
 
 
 class _Geometry:
@@ -192,6 +195,11 @@ class FirstOrderController:
     _geo: _Geometry | None = field(default=None, init=False, repr=False, compare=False)
     _buf: _Buffers | None = field(default=None, init=False, repr=False, compare=False)
     _compiled: object = field(default=None, init=False, repr=False, compare=False)
+    escaping: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
+    """Agents (in the order of ``positions``) in escape mode: instead of the law they follow
+    the nearest keep-out surface counter-clockwise (:func:`ergocover.escape.boundary_following`),
+    through the safety filter. The engine sets it for agents found stuck and clears it after
+    one stuck window; a robot loop may set it too."""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.u_max) and self.u_max > 0):
@@ -267,11 +275,40 @@ class FirstOrderController:
             centers = np.asarray(obstacle_centers, dtype=float)
         geo = self._geometry(obs)
         opts = self.avoidance
-        if next_centers is not None and opts is not None and opts.safety_filter:
-            return self._step_moving(x, centers, np.asarray(next_centers, dtype=float), geo)
-        if self.kernel == "numba":
-            return self._step_numba(x, centers, geo)
-        return self._step_numpy(x, centers, geo)
+        c_next = None if next_centers is None else np.asarray(next_centers, dtype=float)
+        if c_next is not None and opts is not None and opts.safety_filter:
+            u = self._step_moving(x, centers, c_next, geo)
+        elif self.kernel == "numba":
+            u = self._step_numba(x, centers, geo)
+        else:
+            u = self._step_numpy(x, centers, geo)
+        esc = self.escaping
+        if esc is not None and esc.shape == (x.shape[0],) and esc.any() and geo.keepout.size:
+            u = self._escape(x, u, esc, centers, centers if c_next is None else c_next, geo)
+        return u
+
+    def _escape(
+        self,
+        x: FloatArray,
+        u: FloatArray,
+        esc: NDArray[np.bool_],
+        centers: FloatArray,
+        c_next: FloatArray,
+        geo: _Geometry,
+    ) -> FloatArray:
+        """Replace the controls of escaping agents by boundary following, made safe."""
+        from ergocover.escape import boundary_following, filter_step_moving
+
+        idx = np.flatnonzero(esc)
+        xs = x[idx]
+        prop = boundary_following(xs, centers, geo.keepout, self.u_max * (1.0 - 1e-12))
+        res = filter_step_moving(
+            xs, prop, self.dt, self.basis.domain, centers, c_next, geo.keepout, self.u_max
+        )
+        out = u.copy()
+        out[idx] = res.velocities
+        self.stats.escapes += int(idx.size)
+        return out
 
     def _step_moving(
         self, x: FloatArray, centers: FloatArray, centers_next: FloatArray, geo: _Geometry

@@ -226,6 +226,11 @@ class Simulation:
         motion = p.motion
         second = self.second
         window = self._window
+        escape = (
+            p.scenario.avoidance.enabled
+            and p.scenario.avoidance.escape
+            and hasattr(ctrl, "escaping")
+        )
         # without events every agent is active all the time: skip the index gathers
         everyone = not self._events
         block = self._block
@@ -314,6 +319,9 @@ class Simulation:
                     still = self.active & (np.einsum("ni,ni->n", moved, moved) < stuck_r2)
                     self.stuck_events += int(still.sum())
                     self.anchor = self.x.copy()
+                    if escape:
+                        # escape mode for the next window (order of the active agents)
+                        ctrl.escaping = still[self.active] if still.any() else None
                 if progress is not None and done % progress_every == 0:
                     progress(done, self.steps, done * dt, ctrl.phi)
                 if (
@@ -404,7 +412,7 @@ class Simulation:
         metric = self.ctrl.metric.state()
         out.update({f"metric_{k}": np.asarray(v) for k, v in metric.items()})
         out.update({f"stats_{k}": np.asarray(v) for k, v in asdict(self.ctrl.stats).items()})
-        for name in ("_p", "_tracked"):
+        for name in ("_p", "_tracked", "escaping"):
             value = getattr(self.ctrl, name, None)
             if value is not None:
                 out[f"ctrl{name}"] = np.asarray(value)
@@ -436,7 +444,7 @@ class Simulation:
             if k.startswith("stats_"):
                 setattr(stats, k.removeprefix("stats_"), np.asarray(v).item())
         sim.ctrl.stats = stats
-        for name in ("_p", "_tracked"):
+        for name in ("_p", "_tracked", "escaping"):
             if f"ctrl{name}" in state:
                 setattr(sim.ctrl, name, np.asarray(state[f"ctrl{name}"]).copy())
         return sim
@@ -524,6 +532,7 @@ class Simulation:
             "fallback_directions": ctrl.stats.fallback,
             "cornered": int(getattr(ctrl.stats, "cornered", 0)),
             "stuck_events": self.stuck_events,
+            "escape_steps": int(getattr(ctrl.stats, "escapes", 0)),
             "wall_time_s": self.wall,
             "time_per_step_us": self.wall / max(self.done, 1) * 1e6,
         }

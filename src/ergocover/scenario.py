@@ -275,6 +275,11 @@ class AvoidanceSpec(_Model):
     agent_margin: float = Field(0.01, ge=0.0)
     agent_band: float = Field(0.05, gt=0.0)
     safety_filter: bool = True
+    escape: bool = Field(
+        True,
+        description="first order: an agent found stuck follows the nearest obstacle "
+        "counter-clockwise for one stuck window",
+    )
 
 
 class SimulationSpec(_Model):
