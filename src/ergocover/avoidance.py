@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ergocover._linalg import dot_last
 from ergocover.bumps import BUMP_NAMES, bump_from_table, bump_table
 from ergocover.fields import head_on_tangent, unit_field_components, unit_field_flat
 
@@ -102,7 +103,7 @@ def blend(
     the others have ``alpha = 1`` exactly and are skipped, which gives the same result.
     """
     r = positions[:, None, :] - centers[None, :, :]
-    q = _dot_last(r, r)
+    q = dot_last(r, r)
     near = q < np.asarray(outer, dtype=float)[None, :] ** 2 * _LOOSE
     if exclude_self:
         n_agents = positions.shape[0]
@@ -254,16 +255,6 @@ def _half_stencil(k: int) -> list[tuple[int, ...]]:
     return out
 
 
-def _dot_last(a: FloatArray, b: FloatArray) -> FloatArray:
-    x = a * b
-    if x.shape[-1] == 1:
-        return x[..., 0].copy()
-    out = x[..., 0] + x[..., 1]
-    for i in range(2, x.shape[-1]):
-        out += x[..., i]
-    return out
-
-
 def fallback_direction(
     positions: FloatArray, p: FloatArray, centers: FloatArray, inner: FloatArray
 ) -> FloatArray:
@@ -276,7 +267,7 @@ def fallback_direction(
     if centers.shape[0] == 0:
         return np.broadcast_to(np.ones(n) / np.sqrt(n), positions.shape).copy()
     r = positions[:, None, :] - centers[None, :, :]
-    gap = np.sqrt(_dot_last(r, r)) - inner[None, :]
+    gap = np.sqrt(dot_last(r, r)) - inner[None, :]
     nearest = np.argmin(gap, axis=1)
     rn = r[np.arange(positions.shape[0]), nearest]
     t = head_on_tangent(rn)

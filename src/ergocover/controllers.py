@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ergocover._linalg import dot_last
 from ergocover.avoidance import AvoidanceOptions, agent_pairs, blend_pairs, fallback_direction
 from ergocover.basis import FourierBasis, StepWorkspace
 from ergocover.bumps import bump_table
@@ -69,24 +70,13 @@ def ergodic_direction(b: FloatArray) -> tuple[FloatArray, NDArray[np.bool_]]:
     symmetry breaks. Returns ``p`` and the mask of agents where that default was used.
     """
     n = b.shape[1]
-    norm = np.sqrt(_dot_rows(b, b))
+    norm = np.sqrt(dot_last(b, b))
     if norm.size and norm.min() > 0.0:  # the common case: no B_j vanishes
         return b / norm[:, None], np.zeros(norm.shape, dtype=bool)
     zero = ~(norm > 0.0)
     default = -np.ones(n) / np.sqrt(n)
     p = np.where(zero[:, None], default, b / np.where(zero, 1.0, norm)[:, None])
     return p, zero
-
-
-def _dot_rows(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Dot products over the last axis (rows of ``(N, n)`` arrays)."""
-    x = a * b
-    if x.shape[-1] == 1:
-        return x[..., 0].copy()
-    out = x[..., 0] + x[..., 1]
-    for i in range(2, x.shape[-1]):
-        out += x[..., i]
-    return out
 
 
 @dataclass
@@ -416,7 +406,7 @@ class FirstOrderController:
             direction = v_opt
         else:
             # --- normalise V*, with the deterministic fallback where it vanishes
-            norm = np.sqrt(_dot_rows(direction, direction))
+            norm = np.sqrt(dot_last(direction, direction))
             if norm.min() <= _VANISH_TOL:
                 vanish = norm <= _VANISH_TOL
                 direction = direction / np.where(vanish, 1.0, norm)[:, None]
@@ -467,4 +457,4 @@ def obstacle_static(centers: FloatArray, geo: _Geometry) -> bool:
 
 def _dot_last3(r: FloatArray) -> FloatArray:
     """``|r|^2`` over the last axis of an ``(N, M, n)`` array."""
-    return _dot_rows(r, r)
+    return dot_last(r, r)

@@ -16,23 +16,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ergocover._linalg import dot_last
+
 FloatArray = NDArray[np.float64]
 
 # |F| below this fraction of |r|^2 counts as a head-on approach.
 HEAD_ON_TOL = 1e-9
 # Below this |F| / |r|^2 the field is recomputed from the tangent part of p (cancellation).
 _CANCEL_TOL = 1e-6
-
-
-def _dot_last(a: FloatArray, b: FloatArray) -> FloatArray:
-    """``sum_i a[..., i] b[..., i]`` for arrays of the same shape (no broadcasting copies)."""
-    x = a * b
-    if x.shape[-1] == 1:
-        return x[..., 0].copy()
-    out = x[..., 0] + x[..., 1]
-    for i in range(2, x.shape[-1]):
-        out += x[..., i]
-    return out
 
 
 def panagou_field(r: FloatArray, p: FloatArray) -> FloatArray:
@@ -55,8 +46,8 @@ def panagou_field_flat(r: FloatArray, p: FloatArray) -> FloatArray:
     This is :func:`panagou_field` without the broadcast over obstacles: one orientation per
     relative position, as the pair lists of the blend use it.
     """
-    pr = _dot_last(r, p)
-    rr = _dot_last(r, r)
+    pr = dot_last(r, p)
+    rr = dot_last(r, r)
     # lambda (p^T r) with lambda = [p^T r >= 0] is max(p^T r, 0)
     lpr = np.maximum(pr, 0.0)
     return np.asarray(lpr[..., None] * r - p * rr[..., None])
@@ -69,15 +60,15 @@ def head_on_tangent(r: FloatArray) -> FloatArray:
     with ``r``, made orthogonal to ``r``.
     """
     n = r.shape[-1]
-    norm = np.sqrt(_dot_last(r, r))
+    norm = np.sqrt(dot_last(r, r))
     safe = np.where(norm > 0, norm, 1.0)[..., None]
     rh = np.where(norm[..., None] > 0, r / safe, np.eye(n)[0])
     if n == 2:
         return np.stack([-rh[..., 1], rh[..., 0]], axis=-1)
     axis = np.argmin(np.abs(rh), axis=-1)
     e = np.eye(n)[axis]
-    t = e - _dot_last(e, rh)[..., None] * rh
-    return np.asarray(t / np.sqrt(_dot_last(t, t))[..., None])
+    t = e - dot_last(e, rh)[..., None] * rh
+    return np.asarray(t / np.sqrt(dot_last(t, t))[..., None])
 
 
 def unit_field(r: FloatArray, p: FloatArray) -> FloatArray:
@@ -99,23 +90,23 @@ def unit_field_flat(r: FloatArray, p: FloatArray) -> FloatArray:
     band the deterministic tangent, oriented so that ``p^T t <= 0``, is used.
     """
     f = panagou_field_flat(r, p)
-    fn = np.sqrt(_dot_last(f, f))
-    rr = _dot_last(r, r)
+    fn = np.sqrt(dot_last(f, f))
+    rr = dot_last(r, r)
     fine = fn > _CANCEL_TOL * rr
     if fine.all():
         return np.asarray(f / fn[..., None])
     ok = fn > HEAD_ON_TOL * rr
     unit = f / np.where(ok, fn, 1.0)[..., None]
-    near = ok & ~fine & (_dot_last(r, p) >= 0)
+    near = ok & ~fine & (dot_last(r, p) >= 0)
     if near.any():
         rn, pn, rrn = r[near], p[near], rr[near]
-        pt = pn - (_dot_last(pn, rn) / rrn)[:, None] * rn
-        pt -= (_dot_last(pt, rn) / rrn)[:, None] * rn
-        unit[near] = -pt / np.sqrt(_dot_last(pt, pt))[:, None]
+        pt = pn - (dot_last(pn, rn) / rrn)[:, None] * rn
+        pt -= (dot_last(pt, rn) / rrn)[:, None] * rn
+        unit[near] = -pt / np.sqrt(dot_last(pt, pt))[:, None]
     bad = ~ok
     if bad.any():
         t = head_on_tangent(r[bad])
-        flip = _dot_last(t, p[bad]) > 0
+        flip = dot_last(t, p[bad]) > 0
         unit[bad] = np.where(flip[:, None], -t, t)
     return np.asarray(unit)
 
@@ -168,8 +159,8 @@ def unit_field_jacobian(r: FloatArray, p: FloatArray) -> FloatArray:
     Zero where the field vanishes (the head-on tangent is locally constant by convention).
     """
     f = panagou_field(r[..., None, :], p)[..., 0, :]
-    fn = np.sqrt(_dot_last(f, f))
-    rr = _dot_last(r, r)
+    fn = np.sqrt(dot_last(f, f))
+    rr = dot_last(r, r)
     ok = fn > HEAD_ON_TOL * rr
     safe = np.where(ok, fn, 1.0)
     fh = f / safe[..., None]

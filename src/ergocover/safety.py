@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from ergocover._linalg import dot_last
 from ergocover.domain import Domain
 
 FloatArray = NDArray[np.float64]
@@ -50,22 +51,12 @@ def reflect_walls(
     return np.where(out, -velocities, velocities)
 
 
-def _dot_last(a: FloatArray, b: FloatArray) -> FloatArray:
-    x = a * b
-    if x.shape[-1] == 1:
-        return x[..., 0].copy()
-    out = x[..., 0] + x[..., 1]
-    for i in range(2, x.shape[-1]):
-        out += x[..., i]
-    return out
-
-
 def _first_contact(q: FloatArray, w: FloatArray, rho: FloatArray) -> FloatArray:
     """Largest ``s`` in [0, 1] with ``|q + s' w| >= rho`` for all ``s' <= s``; shape (N, M)."""
     w = np.broadcast_to(w, q.shape)
-    a = _dot_last(w, w)
-    b = 2.0 * _dot_last(q, w)
-    c = np.maximum(_dot_last(q, q) - rho[None, :] ** 2, 0.0)
+    a = dot_last(w, w)
+    b = 2.0 * dot_last(q, w)
+    c = np.maximum(dot_last(q, q) - rho[None, :] ** 2, 0.0)
     disc = b * b - 4.0 * a * c
     hit = (b < 0.0) & (disc >= 0.0)
     denom = np.where(hit, -b + np.sqrt(np.maximum(disc, 0.0)), 1.0)
@@ -151,9 +142,9 @@ def filter_velocities(
     if centers.shape[0]:
         if center_sq is None:
             d = x[:, None, :] - centers[None, :, :]
-            center_sq = _dot_last(d, d)
+            center_sq = dot_last(d, d)
         if reach_sq is None:
-            step = np.sqrt(_dot_last(v, v)) * dt
+            step = np.sqrt(dot_last(v, v)) * dt
             reach_sq = ((keepout[None, :] + step[:, None]) * _REACH_SLACK) ** 2
         within = center_sq < reach_sq
         if within.any():
@@ -187,13 +178,13 @@ def _filter_near(
     q = x[:, None, :] - centers[None, :, :]
     w = v * dt
     qn = (x + w)[:, None, :] - centers[None, :, :]
-    depth_end = keepout[None, :] - np.sqrt(_dot_last(qn, qn))
+    depth_end = keepout[None, :] - np.sqrt(dot_last(qn, qn))
     # closest point of the segment x + s w, s in [0, 1], to each centre
-    ww = _dot_last(w, w)
-    qw = _dot_last(q, np.broadcast_to(w[:, None, :], q.shape))
+    ww = dot_last(w, w)
+    qw = dot_last(q, np.broadcast_to(w[:, None, :], q.shape))
     s_star = np.clip(-qw / np.where(ww > 0, ww, 1.0)[:, None], 0.0, 1.0)
     closest = q + s_star[:, :, None] * w[:, None, :]
-    depth_seg = keepout[None, :] - np.sqrt(_dot_last(closest, closest))
+    depth_seg = keepout[None, :] - np.sqrt(dot_last(closest, closest))
     end_in = np.any(depth_end > 0.0, axis=1)
     acted = end_in | np.any(depth_seg > _GRAZE_TOL * keepout[None, :], axis=1)
     if not np.any(acted):
@@ -203,8 +194,8 @@ def _filter_near(
     depth = np.where(end_in[:, None], depth_end, depth_seg)
     worst = np.argmax(depth, axis=1)
     normal = q[np.arange(n_agents), worst]
-    normal = normal / np.maximum(np.sqrt(_dot_last(normal, normal)), 1e-300)[:, None]
-    vn = _dot_last(v, normal)
+    normal = normal / np.maximum(np.sqrt(dot_last(normal, normal)), 1e-300)[:, None]
+    vn = dot_last(v, normal)
     proj = v - np.minimum(vn, 0.0)[:, None] * normal
     v = np.where(acted[:, None], proj, v)
     nxt = x + v * dt
@@ -213,7 +204,7 @@ def _filter_near(
     v = np.where(acted[:, None], v * s[:, None], v)
     nxt = x + v * dt
     qn = nxt[:, None, :] - centers[None, :, :]
-    inside = np.any(np.sqrt(_dot_last(qn, qn)) < keepout[None, :], axis=1)
+    inside = np.any(np.sqrt(dot_last(qn, qn)) < keepout[None, :], axis=1)
     held = inside | ~np.all((nxt >= 0.0) & (nxt <= upper), axis=1)
     v = np.where(held[:, None], 0.0, v)
     return v, acted, held
@@ -225,7 +216,7 @@ def clip_to_bound(controls: FloatArray, bound: float) -> FloatArray:
     Unit directions times ``bound`` can exceed it by an ulp; the factor ``1 - 4 eps`` keeps every
     norm, however it is rounded, at or below the bound.
     """
-    norm = np.sqrt(_dot_last(controls, controls))
+    norm = np.sqrt(dot_last(controls, controls))
     # bound / max(norm, bound) is bound / norm above the bound and exactly 1 at or below it
     scale = bound / np.maximum(norm, bound)
     scale *= _SHRINK

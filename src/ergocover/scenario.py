@@ -332,9 +332,31 @@ class Scenario(_Model):
 
 
 # ---------------------------------------------------------------------------- validation
+_UNION_TAGS = {
+    "uniform",
+    "boxes",
+    "gaussian_mixture",
+    "image",
+    "product",
+    "sum",
+    "static",
+    "constant_velocity",
+    "sinusoid",
+    "waypoints",
+    "random_walk",
+}
+
+
 def _fmt_loc(loc: Iterable[Any]) -> str:
     parts: list[str] = []
-    for item in loc:
+    prev: Any = None
+    items = list(loc)
+    for k, item in enumerate(items):
+        # pydantic puts the tag of a discriminated union into the location; hide it
+        after_union = prev in ("density", "motion") or isinstance(prev, int)
+        prev = item
+        if isinstance(item, str) and item in _UNION_TAGS and after_union and k < len(items) - 1:
+            continue
         if isinstance(item, int):
             parts.append(f"[{item}]")
         else:
@@ -343,34 +365,28 @@ def _fmt_loc(loc: Iterable[Any]) -> str:
 
 
 def _allowed_keys(loc: tuple[Any, ...]) -> list[str]:
+    """The keys allowed at the mapping that holds ``loc[-1]`` (for "did you mean")."""
+    tagged: dict[str, Any] = {
+        "uniform": UniformSpec,
+        "boxes": BoxesSpec,
+        "gaussian_mixture": GaussianMixtureSpec,
+        "image": ImageSpec,
+        "product": ProductSpec,
+        "sum": SumSpec,
+        "static": StaticMotionSpec,
+        "constant_velocity": ConstantVelocitySpec,
+        "sinusoid": SinusoidSpec,
+        "waypoints": WaypointsSpec,
+        "random_walk": RandomWalkSpec,
+    }
     model: Any = Scenario
     for item in loc[:-1]:
-        if isinstance(item, int) or model is None:
+        if isinstance(item, int):
             continue
-        fields = getattr(model, "model_fields", None)
-        if fields is None:
-            # a union member tag such as 'boxes' inside a density
-            model = {
-                "uniform": UniformSpec,
-                "boxes": BoxesSpec,
-                "gaussian_mixture": GaussianMixtureSpec,
-                "image": ImageSpec,
-                "product": ProductSpec,
-                "sum": SumSpec,
-            }.get(str(item), None)
-            continue
-        if item in fields:
-            ann = fields[item].annotation
-            model = _model_of(ann)
-        else:
-            model = {
-                "uniform": UniformSpec,
-                "boxes": BoxesSpec,
-                "gaussian_mixture": GaussianMixtureSpec,
-                "image": ImageSpec,
-                "product": ProductSpec,
-                "sum": SumSpec,
-            }.get(str(item), None)
+        fields = getattr(model, "model_fields", None) or {}
+        # a field name descends into its model; a union tag (pydantic puts it in the
+        # location of discriminated unions) selects the member
+        model = _model_of(fields[item].annotation) if item in fields else tagged.get(str(item))
     fields = getattr(model, "model_fields", None)
     return list(fields) if fields else []
 
