@@ -185,6 +185,8 @@ class FirstOrderController:
     _geo: _Geometry | None = field(default=None, init=False, repr=False, compare=False)
     _buf: _Buffers | None = field(default=None, init=False, repr=False, compare=False)
     _compiled: object = field(default=None, init=False, repr=False, compare=False)
+    _phi_numba: Any = field(default=None, init=False, repr=False, compare=False)
+    _lam: FloatArray = field(init=False, repr=False, compare=False)
     escaping: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
     """Agents (in the order of ``positions``) in escape mode: instead of the law they follow
     the nearest keep-out surface counter-clockwise (:func:`ergocover.escape.boundary_following`),
@@ -203,13 +205,20 @@ class FirstOrderController:
         if self.obstacles is None:
             self.obstacles = ObstacleSet.from_obstacles([], self.basis.ndim)
         self.metric = ErgodicMetric(self.basis, self.mu)
+        self._lam = np.ascontiguousarray(self.basis.lambdas)
         if self.kernel == "numba":
             _import_numba_kernel()  # a clear ConfigurationError if numba is not installed
 
     @property
     def phi(self) -> float:
         """The ergodic metric ``phi(t)`` after the last step."""
-        return self.metric.phi()
+        metric = self.metric
+        if self.kernel == "numba" and metric.agent_time > 0:
+            fn = self._phi_numba
+            if fn is None:
+                fn = self._phi_numba = _import_numba_kernel().phi_value
+            return float(fn(metric.trajectory_sum, metric.agent_time, metric.mu, self._lam))
+        return metric.phi()
 
     @property
     def time(self) -> float:

@@ -233,6 +233,7 @@ class Simulation:
         )
         # without events every agent is active all the time: skip the index gathers
         everyone = not self._events
+        every_step = p.scenario.simulation.record_every == 1
         block = self._block
         n_agents, ndim = self.x.shape
         bx = self._bx = np.empty((block, n_agents, ndim))
@@ -282,7 +283,8 @@ class Simulation:
                     self.x = x
                     if second:
                         self.v = v
-                    self.u_sum += u
+                    if not every_step:
+                        self.u_sum += u
                 else:
                     self.x[ids] = x
                     if second:
@@ -293,7 +295,19 @@ class Simulation:
                 recorded = done == rec[k]
                 if everyone:
                     if recorded:
-                        self._record(k, float("nan"), c_next, rec[k] - rec[k - 1])
+                        # lean record: the clearance comes with the flush; obstacle centres
+                        # and the (all-true) activity are filled in by result() when constant
+                        self.positions[k] = x
+                        if second:
+                            self.velocities[k] = v
+                        if every_step:
+                            self.controls[k - 1] = u
+                        else:
+                            np.divide(self.u_sum, rec[k] - rec[k - 1], out=self.controls[k - 1])
+                            self.u_sum[...] = 0.0
+                        self.phi[k] = ctrl.phi
+                        if moving:
+                            self.centers[k] = c_next
                         self.k = k + 1
                     # safety bookkeeping in blocks of steps: one vectorised check per block
                     j = self._nbuf
@@ -475,6 +489,12 @@ class Simulation:
             active_rec[k] = self.active
             rec[k] = self.done
             k += 1
+        if not self._events:
+            active_rec = active_rec.copy()
+            active_rec[:k] = True
+        if not p.moving:
+            centers = centers.copy()
+            centers[:k] = p.obstacles.centers
         t = np.asarray(rec[:k] * self.dt, dtype=np.float64)
         has_events = bool(p.events)
         result = Result(

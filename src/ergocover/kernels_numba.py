@@ -739,3 +739,17 @@ class NumbaStep:
             st.filter_held += int(counts[1])
             st.fallback += int(counts[2])
         return u
+
+
+@njit(cache=True)
+def phi_value(traj, agent_time, mu, lam):
+    """``sum_k Lambda_k (traj_k / A - mu_k)^2`` in one pass (eq. 2), as ErgodicMetric.phi."""
+    t = traj.ravel()
+    m = mu.ravel()
+    w = lam.ravel()
+    inv = 1.0 / agent_time
+    acc = 0.0
+    for i in range(t.size):
+        s = t[i] * inv - m[i]
+        acc += w[i] * (s * s)
+    return acc
