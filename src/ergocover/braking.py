@@ -115,6 +115,13 @@ class BrakingResult:
     cornered: NDArray[np.bool_]
 
 
+def brake_velocity(velocities: FloatArray, f_max: float, dt: float) -> FloatArray:
+    """Velocity after one step of full braking, ``v - min(F_max dt, |v|) v_hat``."""
+    vs = np.sqrt(np.einsum("ni,ni->n", velocities, velocities))
+    brake_speed = np.minimum(f_max * dt, vs)
+    return np.asarray(velocities - (brake_speed / np.where(vs > 0, vs, 1.0))[:, None] * velocities)
+
+
 def braking_filter(
     positions: FloatArray,
     velocities: FloatArray,
@@ -147,9 +154,7 @@ def braking_filter(
     cornered = np.zeros_like(ok)
     if np.all(ok):
         return BrakingResult((v_next - velocities) / dt, acted, capped, cornered)
-    vs = np.sqrt(np.einsum("ni,ni->n", velocities, velocities))
-    brake_speed = np.minimum(f_max * dt, vs)
-    v_brake = velocities - (brake_speed / np.where(vs > 0, vs, 1.0))[:, None] * velocities
+    v_brake = brake_velocity(velocities, f_max, dt)
     v_mid = 0.5 * (v_next + v_brake)
     mid_ok = segment_safe(start, v_mid, f_max, dt, domain, centers, keepout, speeds)
     chosen = np.where(ok[:, None], v_next, np.where(mid_ok[:, None], v_mid, v_brake))
@@ -205,7 +210,5 @@ def _escape(
     best = np.where(ok.any(axis=1), np.argmax(score, axis=1), np.argmax(gap, axis=1))
     chosen = cands[np.arange(b), best]
     hopeless = np.asarray(~ok.any(axis=1) & ~walls.any(axis=1))
-    vs = np.linalg.norm(v, axis=1, keepdims=True)
-    brake = v - np.minimum(f_max * dt, vs) * v / np.maximum(vs, 1e-300)
-    chosen = np.where(hopeless[:, None], brake, chosen)
+    chosen = np.where(hopeless[:, None], brake_velocity(v, f_max, dt), chosen)
     return chosen, np.asarray(~ok.any(axis=1))

@@ -624,7 +624,11 @@ def step3(
     u,
     counts,
 ):
-    """One first-order step in 3-D, all of it compiled."""
+    """One first-order step in 3-D, all of it compiled (as :func:`step2`).
+
+    A separate function because numba types both branches of a dimension switch, and the
+    spectral arrays of 2-D and 3-D have different ranks.
+    """
     tables(x, omega1, cos_t, sin_t)
     spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b)
     if inter:
