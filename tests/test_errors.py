@@ -156,6 +156,21 @@ CASES: list[tuple[str, Any, str]] = [
         "could not escape",
     ),
     (
+        "moving obstacles that close on each other",
+        patched(
+            obstacles=[
+                {"center": [0.3, 0.5], "radius": 0.1, "motion": {"kind": "static"}},
+                {
+                    "center": [0.7, 0.5],
+                    "radius": 0.1,
+                    "motion": {"kind": "constant_velocity", "velocity": [-2.0, 0.0]},
+                },
+            ],
+            simulation__duration=0.2,
+        ),
+        "obstacles[0] and obstacles[1] (at least one moving) bring their keep-out balls",
+    ),
+    (
         "obstacle leaves domain",
         patched(
             obstacles__0__motion={"kind": "sinusoid", "amplitude": [0.6, 0.0], "period": [1.0, 1.0]}

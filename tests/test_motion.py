@@ -12,7 +12,9 @@ from ergocover.geometry.motion import (
     RandomWalk,
     Sinusoid,
     Static,
+    Track,
     Waypoints,
+    random_walks_apart,
 )
 
 UPPER = np.array([1.0, 1.0])
@@ -111,3 +113,63 @@ def test_sinusoid_3d(t: float) -> None:
         np.array([0.5, 0.5, 0.5]), np.array([0.1, 0.0, 0.2]), np.array([1.0, 1.0, 2.0]), np.zeros(3)
     )
     np.testing.assert_allclose(m.velocity(t), fd_velocity(m, t), atol=1e-7)
+
+
+def _walkers(steps: int = 3000) -> list[Motion]:
+    starts = [[0.5, 0.5], [0.2, 0.3], [0.7, 0.2], [0.3, 0.8]]
+    return [
+        RandomWalk(np.array(c), 1.2, 3.0, 11 + i, 0.001, steps, UPPER - 0.1, np.full(2, 0.1))
+        for i, c in enumerate(starts)
+    ]
+
+
+def _pair_gaps(models: list[Motion] | tuple[Motion, ...], keep: np.ndarray, steps: int) -> float:
+    c = np.stack([[m.position(k * 0.001) for m in models] for k in range(steps + 1)])
+    i, j = np.triu_indices(len(models), 1)
+    return float((np.linalg.norm(c[:, i] - c[:, j], axis=-1) - keep[i] - keep[j]).min())
+
+
+def test_random_walks_apart_keep_every_gap_while_independent_walks_cross() -> None:
+    walks = _walkers()
+    keep = np.array([0.11, 0.06, 0.09, 0.06])
+    gap = 0.005
+    assert _pair_gaps(walks, keep, 3000) < 0  # independent walks sweep over each other
+    apart = random_walks_apart(walks, keep, gap)
+    assert all(isinstance(m, Track) for m in apart)
+    assert _pair_gaps(apart, keep, 3000) >= gap * (1 - 1e-9)
+    c = np.stack([[m.position(k * 0.001) for m in apart] for k in range(3001)])
+    assert np.all((c >= 0.1 - 1e-12) & (c <= 0.9 + 1e-12))  # still in their box
+    step = np.linalg.norm(np.diff(c, axis=0), axis=-1)
+    assert step.max() <= 1.2 * 0.001 * (1 + 1e-12)  # never faster than the walk
+    # the velocity is the step that follows
+    v = np.stack([[m.velocity(k * 0.001) for m in apart] for k in range(3000)])
+    np.testing.assert_allclose(v * 0.001, np.diff(c, axis=0), atol=1e-15)
+    # they still wander
+    assert min(np.ptp(c[:, w, 0]) + np.ptp(c[:, w, 1]) for w in range(4)) > 0.3
+
+
+def test_random_walks_apart_give_way_to_a_static_obstacle() -> None:
+    walk = _walkers()[0]
+    static = Static(np.array([0.5, 0.62]))
+    keep = np.array([0.11, 0.05])
+    apart = random_walks_apart([walk, static], keep, 0.004)
+    assert apart[1] is static
+    c = np.array([apart[0].position(k * 0.001) for k in range(3001)])
+    gap = np.linalg.norm(c - static.center, axis=-1) - keep.sum()
+    assert gap[0] < 0.004  # it starts too close: it only leaves, then keeps the gap
+    first = int(np.argmax(gap >= 0.004))
+    assert 0 < first and np.all(np.diff(gap[: first + 1]) >= -1e-12)
+    assert gap[first:].min() >= 0.004 * (1 - 1e-9)
+    assert np.linalg.norm(c[-1] - c[first]) > 0.1  # and goes on walking
+
+
+def test_a_walker_that_meets_no_one_follows_its_own_walk() -> None:
+    walk = RandomWalk(
+        np.array([0.3, 0.3]), 0.2, 2.0, 5, 0.001, 2000, UPPER - 0.05, np.full(2, 0.05)
+    )
+    far = Static(np.array([0.9, 0.9]))
+    track = random_walks_apart([walk, far], np.array([0.05, 0.01]), 0.001)[0]
+    for k in range(0, 2001, 97):
+        np.testing.assert_allclose(track.position(k * 0.001), walk.position(k * 0.001), atol=1e-12)
+    # alone, a walk is left as it is
+    assert random_walks_apart([walk], np.array([0.05]), 0.001)[0] is walk

@@ -162,14 +162,10 @@ def teardown_module() -> None:
         print(f"\nwhole-method property run: {COUNTER}")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known bug (found by hypothesis, present since before this session): among "
-    "obstacles moving at 0.8 u_max, an agent already inside the margin ends 0.0008 inside "
-    "an obstacle; the online guard then raises",
-)
-def test_known_case_fast_moving_obstacles_keep_agents_out() -> None:
-    data = {
+def _pincer_case() -> dict[str, Any]:
+    """Found by hypothesis: after the upper obstacle is reflected at the top wall the two close
+    on each other, and an agent in the gap between them was squeezed 0.0008 into one."""
+    return {
         "domain": {"lengths": [1.0, 1.0]},
         "basis": {"modes": 8},
         "target": {"resolution": 16, "moving_mask": "static", "remask_every": 20},
@@ -194,5 +190,20 @@ def test_known_case_fast_moving_obstacles_keep_agents_out() -> None:
         "events": [],
         "simulation": {"dt": 0.00390625, "duration": 0.3, "seed": 0},
     }
+
+
+def test_known_pincer_case_is_refused_with_a_clear_message() -> None:
+    with pytest.raises(ScenarioError) as err:
+        build_problem(scenario_from_dict(_pincer_case()))
+    msg = str(err.value)
+    assert "obstacles[0] and obstacles[1]" in msg and "squeezed" in msg
+    assert "\n" not in msg
+
+
+def test_known_pincer_case_is_safe_until_the_obstacles_close_in() -> None:
+    # the same world while the gap stays wider than a step (t < 0.19): accepted, and safe
+    data = _pincer_case()
+    data["simulation"]["duration"] = 0.19
     res = simulate(build_problem(scenario_from_dict(data)))
     assert res.summary.samples_inside_obstacles == 0
+    assert res.summary.min_clearance >= 0.0

@@ -14,6 +14,9 @@ Models
                      ``loop`` it returns to ``c0`` and repeats, otherwise it stops at the end.
 ``RandomWalk``       Constant speed, heading diffusing with rate ``turn`` (rad/sqrt(s) in 2-D),
                      seeded, reflected at the walls (the paper's "random manner").
+``Track``            Positions and velocities precomputed on the grid; what
+                     :func:`random_walks_apart` returns (random walks that give way to the other
+                     obstacles).
 """
 
 from __future__ import annotations
@@ -399,3 +402,131 @@ class ObstacleMotion:
             if len(times)
             else np.zeros((0, len(self.models), self.ndim))
         )
+
+
+@dataclass(frozen=True)
+class Track(Motion):
+    """A motion precomputed on the grid ``t_k = k dt`` (other times round to the nearest).
+
+    Parameters
+    ----------
+    positions, velocities
+        ``(K, n)``: the centre and its velocity at ``k dt``.
+    dt
+        Grid step.
+    speed
+        Bound on the speed (for validation).
+    """
+
+    positions: FloatArray
+    velocities: FloatArray
+    dt: float
+    speed: float
+
+    def _index(self, t: float) -> int:
+        return int(min(max(round(t / self.dt), 0), self.positions.shape[0] - 1))
+
+    def position(self, t: float) -> FloatArray:
+        return self.positions[self._index(t)]
+
+    def velocity(self, t: float) -> FloatArray:
+        return self.velocities[self._index(t)]
+
+    @property
+    def max_speed(self) -> float:
+        return float(self.speed)
+
+
+def random_walks_apart(
+    models: Sequence[Motion], keepout: FloatArray, gap: float
+) -> tuple[Motion, ...]:
+    """Let the random walks among ``models`` give way to every other obstacle.
+
+    Independent walks cross each other and sweep over static obstacles, and an agent caught in
+    the closing gap between two keep-out balls can be squeezed with no safe step. Here the
+    walks are generated together, step by step, in the obstacles' order: a walker whose next
+    keep-out ball would come within ``gap`` of another obstacle's (the others at the same
+    time: earlier walkers already moved, later ones not yet, the other models where they
+    will be), and closer than now, turns its heading away from that obstacle (a specular
+    bounce off the line of centres) and, if that is not enough either, waits one step. Each
+    walk draws the same random numbers as :class:`RandomWalk` with its seed, so a walker that
+    never meets anyone follows the same path.
+
+    Parameters
+    ----------
+    models
+        All obstacles' motions; the :class:`RandomWalk` ones are regenerated.
+    keepout
+        ``(M,)``: keep-out radius (radius + margin) of each obstacle.
+    gap
+        Least distance between two keep-out balls (ergocover: an agent's step).
+
+    Returns
+    -------
+    tuple of Motion
+        ``models`` with each random walk replaced by a :class:`Track`.
+    """
+    walkers = [i for i, m in enumerate(models) if isinstance(m, RandomWalk)]
+    if not walkers or len(models) < 2:
+        return tuple(models)
+    first = models[walkers[0]]
+    assert isinstance(first, RandomWalk)
+    dt, steps = first.dt, first.steps
+    n = len(first.center)
+    walks = [models[i] for i in walkers]
+    fixed = [i for i in range(len(models)) if i not in walkers]
+    pos = np.empty((len(walkers), steps + 2, n))
+    vel = np.empty_like(pos)
+    x = np.empty((len(walkers), n))
+    heading = np.empty((len(walkers), n))
+    noise = []
+    lows, highs = [], []
+    for w, m in enumerate(walks):
+        assert isinstance(m, RandomWalk)
+        rng = np.random.default_rng(m.seed)
+        h = rng.normal(size=n)
+        heading[w] = h / np.linalg.norm(h)
+        noise.append(rng.normal(size=(m.steps + 2, n)) * (m.turn * np.sqrt(m.dt)))
+        x[w] = np.asarray(m.center, float)
+        lows.append(np.zeros(n) if m.lower is None else np.asarray(m.lower, float))
+        highs.append(np.asarray(m.upper, float))
+    k_walk = keepout[walkers]
+    k_fixed = keepout[fixed]
+    for k in range(steps + 2):
+        pos[:, k] = x
+        c_fixed = np.array([models[i].position((k + 1) * dt) for i in fixed]).reshape(-1, n)
+        for w, m in enumerate(walks):
+            assert isinstance(m, RandomWalk)
+            others = np.concatenate([c_fixed, np.delete(x, w, axis=0)])
+            reach = np.concatenate([k_fixed, np.delete(k_walk, w)]) + k_walk[w] + gap
+            step = np.zeros(n)
+            for _attempt in range(2):
+                v = m.speed * heading[w]
+                nxt = x[w] + v * dt
+                out_lo, out_hi = nxt < lows[w], nxt > highs[w]
+                nxt = np.where(out_lo, 2 * lows[w] - nxt, np.where(out_hi, 2 * highs[w] - nxt, nxt))
+                d = nxt - others
+                dist = np.sqrt(np.einsum("mi,mi->m", d, d))
+                d0 = x[w] - others
+                # too close, and closing (a walk that starts too close may still leave)
+                close = (dist < reach) & (dist < np.sqrt(np.einsum("mi,mi->m", d0, d0)))
+                if not close.any():
+                    heading[w] = np.where(out_lo | out_hi, -heading[w], heading[w])
+                    step = nxt - x[w]
+                    break
+                # bounce off the line of centres of the nearest offender
+                j = int(np.argmin(np.where(close, dist - reach, np.inf)))
+                u = x[w] - others[j]
+                u /= max(float(np.linalg.norm(u)), 1e-300)
+                inward = float(heading[w] @ u)
+                if inward < 0:
+                    heading[w] = heading[w] - 2.0 * inward * u
+            vel[w, k] = step / dt
+            x[w] = x[w] + step
+            heading[w] = heading[w] + noise[w][k]
+            heading[w] /= np.linalg.norm(heading[w])
+    out = list(models)
+    for w, i in enumerate(walkers):
+        m = models[i]
+        out[i] = Track(pos[w], vel[w], dt, m.max_speed)
+    return tuple(out)

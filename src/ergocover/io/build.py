@@ -11,9 +11,10 @@ from numpy.typing import NDArray
 from ergocover.control.avoidance import AvoidanceOptions
 from ergocover.control.dynamics import DoubleIntegrator, SingleIntegrator, check_pair
 from ergocover.control.first_order import FirstOrderController
-from ergocover.control.safety.braking import braking_distance, segment_safe
+from ergocover.control.safety.braking import braking_distance, max_safe_speed, segment_safe
 from ergocover.control.safety.shapes import braking_clear
 from ergocover.control.second_order import SecondOrderController
+from ergocover.core._tolerances import PAIR_INFLATE
 from ergocover.core.basis import FourierBasis
 from ergocover.core.densities import (
     Boxes,
@@ -37,6 +38,7 @@ from ergocover.geometry.motion import (
     Sinusoid,
     Static,
     Waypoints,
+    random_walks_apart,
 )
 from ergocover.geometry.obstacles import CircularObstacle, ObstacleSet
 from ergocover.geometry.shapes import ShapeSet
@@ -174,7 +176,40 @@ def build_motion(s: Scenario, domain: Domain, which: list[int] | None = None) ->
             )
         else:
             models.append(Static(c))
+    if s.avoidance.enabled and any(isinstance(m, RandomWalk) for m in models):
+        chosen = range(len(s.obstacles)) if which is None else which
+        keep = np.array([s.obstacles[i].extent + s.obstacles[i].margin for i in chosen])
+        # random walks give way to the other obstacles: no gap narrower than an agent's step
+        # (the premise :func:`_check_pincers` checks)
+        return ObstacleMotion(
+            random_walks_apart(models, keep, agent_step(s) * PAIR_INFLATE), domain.ndim
+        )
     return ObstacleMotion(tuple(models), domain.ndim)
+
+
+def agent_step(s: Scenario) -> float:
+    """How far an agent can move in one step: ``u_max dt``, or the speed cap times ``dt``.
+
+    Parameters
+    ----------
+    s
+        The scenario.
+
+    Returns
+    -------
+    float
+        The distance; for second-order agents the cap is ``agents.v_max`` or the fastest speed
+        from which they can brake within the smallest ``margin + band``.
+    """
+    dt = s.simulation.dt
+    if s.agents.dynamics == "first-order":
+        return float(s.agents.u_max * dt)
+    if s.agents.v_max:
+        return float(s.agents.v_max * dt)
+    room = min((o.margin + o.band for o in s.obstacles), default=np.inf)
+    if not np.isfinite(room):
+        return 0.0
+    return float(max_safe_speed(room, s.agents.f_max, dt) * dt)
 
 
 def resolve_events(
@@ -380,6 +415,59 @@ def _spaced(cand: FloatArray, accepted: FloatArray, spacing: float) -> FloatArra
             keep[pairs[close].max(axis=1)] = False
             cand = cand[keep]
     return cand
+
+
+#: Most time samples of the obstacles' motion looked at by :func:`_check_pincers`.
+PINCER_SAMPLES = 20_000
+
+
+def _check_pincers(
+    s: Scenario, obstacles: ObstacleSet, motion: ObstacleMotion, circles: list[int]
+) -> None:
+    """Two obstacles, one of them moving, must keep their keep-out balls an agent's step apart.
+
+    An agent in the gap between two keep-out balls that close on each other can be squeezed:
+    no bounded step keeps it out of both (hypothesis found one between two obstacles moving
+    at 0.8 ``u_max`` that met after one of them was reflected at a wall). The premise of the
+    moving-obstacle filters is therefore that such a gap never narrows below the distance an
+    agent covers in a step, ``u_max dt`` (the speed cap for second-order agents), as
+    one obstacle is never let pin an agent against a wall (:mod:`ergocover.io.checks`).
+    Static pairs may overlap: the static filter is exact. The motion is sampled at most
+    :data:`PINCER_SAMPLES` times; between samples the gap can shrink by at most the pair's
+    speed times half the spacing, which is added to the requirement (no slack when every step
+    is sampled: the engine and its checks see the obstacles at the steps only).
+    """
+    if not s.avoidance.enabled or not len(obstacles):
+        return
+    moves = np.array([m.moves for m in motion.models], dtype=bool)
+    if not moves.any() or len(obstacles) < 2:
+        return
+    dt = s.simulation.dt
+    need = agent_step(s)
+    i, j = np.triu_indices(len(obstacles), 1)
+    pair = moves[i] | moves[j]
+    i, j = i[pair], j[pair]
+    stride = max(1, -(-s.simulation.steps // PINCER_SAMPLES))
+    times = np.arange(0, s.simulation.steps + stride, stride)[: PINCER_SAMPLES + 1] * dt
+    times[-1] = min(times[-1], s.simulation.steps * dt)
+    c = np.stack([motion.centers(float(t)) for t in times])  # (K, M, n)
+    keep = obstacles.keepout
+    vmax = np.array([m.max_speed for m in motion.models])
+    gap = np.linalg.norm(c[:, i] - c[:, j], axis=-1) - (keep[i] + keep[j])  # (K, P)
+    # the engine (and its safety checks) sees the obstacles only at the steps
+    slack = 0.0 if stride == 1 else stride * dt / 2
+    short = gap - (vmax[i] + vmax[j]) * slack < need
+    if not short.any():
+        return
+    k, p = np.argwhere(short)[0]
+    a, b = circles[int(i[p])], circles[int(j[p])]
+    raise ScenarioError(
+        f"{s.name}: obstacles[{a}] and obstacles[{b}] (at least one moving) bring their keep-out "
+        f"balls (radius + margin) within {max(float(gap[k, p]), 0.0):.4g} of each other at "
+        f"t = {times[k]:.4g}, less than an agent's step ({need:.4g}): an agent between them "
+        "could be squeezed with no safe step; move them apart, shrink them or their margins, "
+        "or change their motion"
+    )
 
 
 def _check_free_space(
@@ -604,6 +692,7 @@ def build_problem(s: Scenario) -> ScenarioProblem:
         density = masked_density(base_density, obstacles.centers[moving], obstacles.radii[moving])
     res = (s.target.resolution,) * domain.ndim
     _check_free_space(s, domain, obstacles, res, world.shapes)
+    _check_pincers(s, obstacles, motion, circles)
     grid = sample_grid(density, domain, res)
     if not np.any(grid > 0):
         raise DensityError(
