@@ -206,4 +206,5 @@ def test_known_pincer_case_is_safe_until_the_obstacles_close_in() -> None:
     data["simulation"]["duration"] = 0.19
     res = simulate(build_problem(scenario_from_dict(data)))
     assert res.summary.samples_inside_obstacles == 0
-    assert res.summary.min_clearance >= 0.0
+    clearance = res.summary.min_clearance
+    assert clearance is not None and clearance >= 0.0
