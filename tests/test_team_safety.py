@@ -552,6 +552,36 @@ def test_random_team_scenarios_are_safe_deep(data: dict[str, Any]) -> None:
     check_random_scenario(data)
 
 
+def test_known_case_a_slide_towards_a_partner_outside_the_proposals_reach() -> None:
+    # found by the deep run: the slide of agent 55 turned its proposal and sped it up, towards
+    # agent 13, whose pair the candidate search (sized by the proposals' reach) had left out;
+    # they ended 0.004 apart at keep-out 0.005. Candidates now use the reach of any velocity
+    # within the force bound.
+    data = {
+        "domain": {"lengths": [0.875, 0.625]},
+        "basis": {"modes": 8},
+        "target": {"resolution": 16, "mask_obstacles": False},
+        "agents": {"count": 63, "dynamics": "second-order", "f_max": 30.0},
+        "obstacles": [],
+        "avoidance": {
+            "bump": "linear_b",
+            "inter_agent": True,
+            "agent_radius": 0.0,
+            "agent_margin": 0.005,
+        },
+        "events": [],
+        "simulation": {
+            "dt": 0.01,
+            "duration": 1.26,
+            "record_every": 1,
+            "seed": 0,
+            "stuck_window": 0.2,
+        },
+    }
+    res, keep, bound, lengths = run_dict(data)
+    assert_team_safe(res, keep, bound, lengths)
+
+
 # ----------------------------------------------------------------------------- hard cases
 # an exactly representable keep-out distance, so that "exactly at contact" is exact
 HALF = 0.0078125

@@ -347,9 +347,11 @@ def second_order_team_filter(
     u_brake = clip_to_bound((v_brake - velocities) / dt, f_max)  # rounding can exceed f_max
     v_prop = velocities + controls * dt
     speed_now = np.sqrt(dot_last(velocities, velocities))
-    speed_next = np.sqrt(dot_last(v_prop, v_prop))
-    # the farthest an agent gets: this step, then braking to rest (braking is never farther)
-    reach = speed_now * dt + braking_distance(speed_next, f_max, dt)
+    # the farthest an agent gets: this step, then braking to rest from *any* next velocity
+    # within the force bound, not only the proposal's: a slide turns the proposal and can
+    # speed the agent up, towards a partner that the proposal's reach left out (hypothesis
+    # found such a pair, 63 agents, ending 0.004 apart at keep-out 0.005)
+    reach = speed_now * dt + braking_distance(speed_now + f_max * dt, f_max, dt)
     points = positions if parked is None else np.concatenate([positions, parked])
     vp = None
     if n_parked:
@@ -368,7 +370,8 @@ def second_order_team_filter(
     mov = involved[involved < n_agents]
     par = involved[involved >= n_agents]
     la, lb = local[a], local[b]
-    speed = max(float(speed_next[mov].max(initial=0.0)), float(speed_now[mov].max(initial=0.0)))
+    # braking steps to follow: enough for any next velocity within the bound (slides too)
+    speed = float((speed_now[mov] + f_max * dt).max(initial=0.0))
     if vp is not None and par.size:
         speed = max(speed, float(np.sqrt(dot_last(vp[par - n_agents], vp[par - n_agents])).max()))
     k_stop = int(np.floor(speed / (f_max * dt))) + 2
