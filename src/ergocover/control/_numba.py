@@ -32,6 +32,7 @@ import hashlib
 import inspect
 import math
 from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
@@ -601,7 +602,13 @@ def pairs_are_apart(x, u, dt, keep):
             s += u[j, i] * u[j, i]
         top = max(top, s)
     bound = keep + 2.0 * math.sqrt(top) * dt
-    bound_sq = bound * bound * (1.0 + 1e-12)
+    return _apart(x, bound * bound * (1.0 + 1e-12))
+
+
+@njit(cache=True)
+def _apart(x, bound_sq):
+    """Whether every pair of rows of ``x`` is at least ``sqrt(bound_sq)`` apart (sweep)."""
+    n_agents, ndim = x.shape
     order = np.argsort(x[:, 0])
     for a in range(n_agents):
         ia = order[a]
@@ -770,3 +777,268 @@ class NumbaStep:
             self.counts,
         )
         return u, self.counts
+
+    def run_block(
+        self,
+        x: FloatArray,
+        steps: int,
+        centers: FloatArray,
+        metric: Any,
+        phi: CompiledPhi,
+        guard: bool,
+        pair_sq: float,
+        total: NDArray[np.int64],
+        rec: dict[str, Any],
+    ) -> tuple[int, int]:
+        """Up to ``steps`` steps in compiled code, with their records (see ``_block``).
+
+        Parameters
+        ----------
+        x
+            Positions ``(N, n)``, C-contiguous; advanced in place.
+        steps
+            Most steps to take.
+        centers
+            Obstacle centres ``(M, n)``.
+        metric
+            The controller's :class:`~ergocover.core.metric.ErgodicMetric`; its sums, agent-time
+            and time advance in place.
+        phi
+            The controller's compiled ``phi`` (its buffers).
+        guard
+            Stop before a step whose state is not clear of the keep-out balls and the walls.
+        pair_sq
+            Stop before a step with a pair closer than ``sqrt(pair_sq)`` (``<= 0``: no test).
+        total
+            ``(3,)`` counts, added to.
+        rec
+            The engine's buffers and counters: ``every, done, n_steps, k, base, cap, u_sum,
+            r_t, r_pos, r_ctl, r_phi, bx, bu, brec, j0``.
+
+        Returns
+        -------
+        tuple of int
+            Steps taken and the next record index.
+        """
+        if centers is not self._centers_src:
+            self._centers = np.ascontiguousarray(centers, dtype=np.float64)
+            self._centers_src = centers
+        m = self.modes
+        clock = np.array([metric.agent_time, metric.time])
+        u = np.empty((self.n_agents, self.ndim))
+        done, k = _block(
+            x,
+            steps,
+            self.omega1,
+            self.cos_t,
+            self.sin_t,
+            self.a,
+            self.fd,
+            self.lam,
+            np.ascontiguousarray(metric.mu).reshape(m, -1),
+            metric.trajectory_sum.reshape(m, -1),
+            metric.mu,
+            metric.trajectory_sum,
+            phi.lambdas_flat,
+            phi.buf,
+            clock,
+            self.n_agents * self.dt,
+            self.dt,
+            self.tmp,
+            self.g,
+            self.b,
+            self._centers,
+            self.outer_sq,
+            self.table,
+            self.agent_outer_sq,
+            self.inter,
+            self.code,
+            self.use_avoid,
+            self.safety,
+            self.u_max,
+            self.upper,
+            self.keepout,
+            self.reach_sq,
+            u,
+            self.counts,
+            total,
+            guard,
+            pair_sq,
+            rec["every"],
+            rec["done"],
+            rec["n_steps"],
+            rec["k"],
+            rec["base"],
+            rec["cap"],
+            rec["u_sum"],
+            rec["r_t"],
+            rec["r_pos"],
+            rec["r_ctl"],
+            rec["r_phi"],
+            rec["bx"],
+            rec["bu"],
+            rec["brec"],
+            rec["j0"],
+        )
+        metric.agent_time = float(clock[0])
+        metric.time = float(clock[1])
+        return int(done), int(k)
+
+
+# ---------------------------------------------------------------- the compiled engine loop
+
+
+def _block_entry(token: int):
+    """The compiled block of steps; ``token`` keys the cache as in :func:`_entry_points`."""
+
+    def block(
+        x,
+        steps,
+        omega1,
+        cos_t,
+        sin_t,
+        a,
+        fd,
+        lam,
+        mu,
+        traj,
+        mu_full,
+        traj_full,
+        lam_flat,
+        phi_buf,
+        clock,
+        n_dt,
+        dt,
+        tmp,
+        g,
+        b,
+        centers,
+        outer_sq,
+        table,
+        agent_outer_sq,
+        inter,
+        code,
+        use_avoid,
+        safety,
+        u_max,
+        upper,
+        keepout,
+        reach_sq,
+        u,
+        counts,
+        total,
+        guard,
+        pair_sq,
+        every,
+        done0,
+        n_steps,
+        k0,
+        base,
+        cap,
+        u_sum,
+        r_t,
+        r_pos,
+        r_ctl,
+        r_phi,
+        bx,
+        bu,
+        brec,
+        j0,
+    ):
+        """Up to ``steps`` first-order steps with their records; returns ``(steps done, k)``.
+
+        Each step is the per-step path's when its "nothing to do" tests pass (the state is
+        clear of every keep-out ball and the walls, and every pair is farther apart than the
+        pair filter's reach at full speed): the same kernel, the same Euler step, the same
+        record. The loop stops *before* a step where a test fails (the caller takes that step
+        on the full path) and *after* the record that fills the record window.
+        """
+        if token < 0:  # never; see _sources_hash
+            return 0, k0
+        n_agents, ndim = x.shape
+        agent_time = clock[0]
+        time = clock[1]
+        k = k0
+        s = 0
+        while s < steps:
+            finite = True
+            for j in range(n_agents):
+                for i in range(ndim):
+                    if not math.isfinite(x[j, i]):
+                        finite = False
+            if not finite:
+                break
+            if guard and not state_is_clear(x, centers, keepout, upper):
+                break
+            if pair_sq > 0.0 and not _apart(x, pair_sq):
+                break
+            agent_time = agent_time + n_dt
+            time = time + dt
+            _step(
+                x,
+                omega1,
+                cos_t,
+                sin_t,
+                a,
+                fd,
+                lam,
+                mu,
+                traj,
+                agent_time,
+                dt,
+                tmp,
+                g,
+                b,
+                centers,
+                outer_sq,
+                table,
+                agent_outer_sq,
+                inter,
+                code,
+                use_avoid,
+                safety,
+                u_max,
+                upper,
+                keepout,
+                reach_sq,
+                u,
+                counts,
+            )
+            for c in range(total.shape[0]):
+                total[c] += counts[c]
+            for j in range(n_agents):
+                for i in range(ndim):
+                    x[j, i] = x[j, i] + u[j, i] * dt
+            done = done0 + s + 1
+            recorded = done == min(k * every, n_steps)
+            jj = j0 + s
+            bx[jj] = x
+            bu[jj] = u
+            brec[jj] = k if recorded else -1
+            if every != 1:
+                u_sum += u
+            if recorded:
+                r = k - base
+                r_t[r] = done * dt
+                r_pos[r] = x
+                if every == 1:
+                    r_ctl[r] = u
+                else:
+                    span = done - min((k - 1) * every, n_steps)
+                    for j in range(n_agents):
+                        for i in range(ndim):
+                            r_ctl[r, j, i] = u_sum[j, i] / span
+                    u_sum[:] = 0.0
+                r_phi[r] = _phi(traj_full, agent_time, mu_full, lam_flat, phi_buf)
+                k += 1
+            s += 1
+            if recorded and k - base == cap:
+                break
+        clock[0] = agent_time
+        clock[1] = time
+        return s, k
+
+    return numba.njit(cache=True)(block)
+
+
+_block = _block_entry(_sources_hash())

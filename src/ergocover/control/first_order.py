@@ -180,6 +180,10 @@ class FirstOrderController:
         distance and normal (:mod:`~ergocover.geometry.shape_fields`), and the segment filter
         of :mod:`~ergocover.control.safety.shapes`. Moving shapes pass their translations to
         :meth:`step` (``shape_offsets`` and ``next_shape_offsets``).
+    blocks
+        With the compiled kernel and circles only, let an engine take whole blocks of steps in
+        one compiled call (:meth:`run_block`); ``False``: one :meth:`step` per step. The
+        results are the same bit for bit.
 
     Examples
     --------
@@ -216,6 +220,7 @@ class FirstOrderController:
     kernel: str = "numpy"
     on_unsafe: str = "raise"
     shapes: ShapeSet | None = None
+    blocks: bool = True
     stats: FirstOrderStats = field(default_factory=FirstOrderStats, init=False)
     metric: ErgodicMetric = field(init=False)
     _geo: _Geometry | None = field(default=None, init=False, repr=False, compare=False)
@@ -1014,8 +1019,70 @@ class FirstOrderController:
             return res.velocities
         return self._shape_filter(x, res.velocities, centers, geo.keepout, None, world)
 
-    def _step_numba(self, x: FloatArray, centers: FloatArray, geo: _Geometry) -> FloatArray:
-        n_agents = x.shape[0]
+    @property
+    def runs_blocks(self) -> bool:
+        """Whether :meth:`run_block` can take steps: the compiled kernel, circles only."""
+        return self.blocks and self.kernel == "numba" and self.shapes is None
+
+    def run_block(self, x: FloatArray, steps: int, rec: dict[str, Any]) -> tuple[int, int]:
+        """Take up to ``steps`` steps inside compiled code, recording them (engines only).
+
+        The engine's fast path for first-order agents among static circles with every agent
+        active: whole blocks of steps, with their records and safety bookkeeping, run in one
+        compiled call (:func:`~ergocover.control._numba._block`), so Python is entered once
+        per block. Each step is exactly the step :meth:`step` would take, because the block
+        stops *before* any step where the per-step path would do more than the compiled
+        kernel: a measured state inside a margin or outside the box (the guard), a pair
+        within the pair filter's reach at full speed, a non-finite position, or an agent in
+        escape mode. The engine then takes that step with :meth:`step`.
+
+        Parameters
+        ----------
+        x
+            Positions ``(N, n)`` of every agent, C-contiguous; advanced in place.
+        steps
+            Most steps to take.
+        rec
+            The engine's record buffers and counters (see
+            :meth:`~ergocover.control._numba.NumbaStep.run_block`).
+
+        Returns
+        -------
+        tuple of int
+            Steps taken (0: take the next one with :meth:`step`) and the next record index.
+        """
+        esc = self.escaping
+        if not self.runs_blocks or (esc is not None and esc.any()):
+            return 0, int(rec["k"])
+        obs = self.obstacles
+        assert obs is not None
+        geo = self._geometry(obs)
+        stepper = self._stepper(x.shape[0], geo)
+        kernel = _import_numba_kernel()
+        fn = self._phi_numba
+        if fn is None:
+            fn = self._phi_numba = kernel.CompiledPhi(self.basis.lambdas)
+        opts = self.avoidance
+        pair_sq = -1.0
+        if opts is not None and opts.safety_filter and opts.inter_agent and x.shape[0] > 1:
+            # farther apart than the filter's reach at full speed: nothing for it to do
+            reach = (opts.agent_radius + opts.agent_margin) * PAIR_INFLATE
+            reach += 2.0 * self.u_max * self.dt
+            pair_sq = reach * reach * (1.0 + 1e-12)
+        total = np.zeros(3, dtype=np.int64)
+        done, k = stepper.run_block(  # type: ignore[attr-defined]
+            x, steps, obs.centers, self.metric, fn, opts is not None, pair_sq, total, rec
+        )
+        st = self.stats
+        st.steps += done
+        if total.any():
+            st.filter_acted += int(total[0])
+            st.filter_held += int(total[1])
+            st.fallback += int(total[2])
+        return done, k
+
+    def _stepper(self, n_agents: int, geo: _Geometry) -> object:
+        """The compiled step for ``n_agents`` agents (built once per team size)."""
         stepper = self._compiled
         if stepper is None or getattr(stepper, "n_agents", None) != n_agents:
             stepper = _import_numba_kernel().NumbaStep(
@@ -1031,6 +1098,11 @@ class FirstOrderController:
                 agent_outer=geo.agent_outer,
             )
             self._compiled = stepper
+        return stepper
+
+    def _step_numba(self, x: FloatArray, centers: FloatArray, geo: _Geometry) -> FloatArray:
+        n_agents = x.shape[0]
+        stepper = self._stepper(n_agents, geo)
         # the kernel adds to the trajectory sums in place and returns its counts; the
         # controller keeps its own metric and counters
         metric = self.metric

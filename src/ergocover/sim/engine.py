@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from ergocover._version import __version__
 from ergocover.control.avoidance import agent_pairs
 from ergocover.control.contract import Observation
+from ergocover.control.dynamics import SingleIntegrator
 from ergocover.control.safety.braking import brake_velocity, braking_distance
 from ergocover.core.densities import mu_coefficients
 from ergocover.core.errors import OutputError
@@ -250,6 +251,8 @@ class Simulation:
         self.outside = 0
         self.max_u2 = 0.0
         self.stuck_events = 0
+        # steps taken by the compiled engine loop (the controller's run_block), for diagnostics
+        self.block_steps = 0
         self.cornered = 0
         self.wall = 0.0
         self._window = cfg.stuck_window
@@ -452,14 +455,12 @@ class Simulation:
         dyn = p.dynamics
         radii = p.obstacles.radii
         remask_every = cfg.remask_every if p.moving else None
-        stuck_r2 = cfg.stuck_radius**2
         every = self.every
         n_steps = self.steps
         moving = p.moving
         motion = p.motion
         second = self.second
         window = self._window
-        escape = cfg.escape
         # without events every agent is active all the time: skip the index gathers
         everyone = not self._events
         every_step = cfg.record_every == 1
@@ -494,12 +495,65 @@ class Simulation:
         r_shp = rows["shape_offsets"] if shapes_moving else r_pos
         # the step of the next record: 0, every, 2 every, ... and always the last step
         due = min(self.k * every, n_steps)
+        # the compiled engine loop: first order among static circles, every agent active
+        blocks = (
+            everyone
+            and not second
+            and not moving
+            and n_sh == 0
+            and isinstance(dyn, SingleIntegrator)
+            and bool(getattr(ctrl, "runs_blocks", False))
+        )
+        rec: dict[str, Any] = {
+            "every": every,
+            "n_steps": n_steps,
+            "cap": cap,
+            "u_sum": self.u_sum,
+            "r_t": r_t,
+            "r_pos": r_pos,
+            "r_ctl": r_ctl,
+            "r_phi": r_phi,
+            "bx": bx,
+            "bu": bu,
+            "brec": brec,
+        }
+        retry, backoff = 0, 1
         t_start = time.perf_counter()
         try:
             while self.done < self.steps:
                 if stop is not None and stop.stop:
                     break
                 i = self.done
+                if blocks and i >= retry:
+                    # a block ends where the per-step path does something between steps
+                    limit = min(n_steps - i, block - self._nbuf, window - i % window)
+                    if progress is not None:
+                        limit = min(limit, progress_every - i % progress_every)
+                    if checkpoint is not None and checkpoint_every:
+                        limit = min(limit, checkpoint_every - i % checkpoint_every)
+                    rec.update(done=i, k=self.k, base=buf.base, j0=self._nbuf)
+                    x = self.x if self.x.flags.c_contiguous else np.ascontiguousarray(self.x)
+                    taken, k_next = ctrl.run_block(x, limit, rec)  # type: ignore[attr-defined]
+                    if taken:
+                        self.block_steps += taken
+                        self.x = x
+                        self.k = k_next
+                        self.done = done = i + taken
+                        self._nbuf += taken
+                        if self._nbuf == block:
+                            self._flush()
+                        due = min(self.k * every, n_steps)
+                        if self.k - buf.base == cap:
+                            self._write_records()
+                        t_start = self._between_steps(
+                            done, progress, progress_every, checkpoint, checkpoint_every, t_start
+                        )
+                        backoff = 1
+                        continue
+                    # the next step needs the full path (agents close to each other or to an
+                    # obstacle): try again after a while, later each time it fails again
+                    retry = i + backoff
+                    backoff = min(2 * backoff, 64)
                 t = i * dt
                 if remask_every is not None and i % remask_every == 0 and i > 0:
                     self._remask(t)
@@ -604,28 +658,47 @@ class Simulation:
                     due = min(self.k * every, n_steps)
                     if self.k - buf.base == cap:
                         self._write_records()  # a full window goes to the store
-                if done % window == 0:
-                    moved = self.x - self.anchor
-                    still = self.active & (np.einsum("ni,ni->n", moved, moved) < stuck_r2)
-                    self.stuck_events += int(still.sum())
-                    self.anchor = self.x.copy()
-                    if escape:
-                        # escape mode for the next window (order of the active agents)
-                        ctrl.set_escaping(still[self.active] if still.any() else None)
-                if progress is not None and done % progress_every == 0:
-                    progress(done, self.steps, done * dt, ctrl.phi)
-                if (
-                    checkpoint is not None
-                    and checkpoint_every
-                    and (done % checkpoint_every == 0 and done < self.steps)
-                ):
-                    self.wall += time.perf_counter() - t_start
-                    t_start = time.perf_counter()
-                    checkpoint(self.state())
+                t_start = self._between_steps(
+                    done, progress, progress_every, checkpoint, checkpoint_every, t_start
+                )
         finally:
             self._flush()
             self.wall += time.perf_counter() - t_start
         return self.done == self.steps
+
+    def _between_steps(
+        self,
+        done: int,
+        progress: ProgressFn | None,
+        progress_every: int,
+        checkpoint: CheckpointFn | None,
+        checkpoint_every: int,
+        t_start: float,
+    ) -> float:
+        """What happens after step ``done``: the stuck window, progress, checkpoints.
+
+        Returns the start of the wall clock (a checkpoint's own time is not counted).
+        """
+        if done % self._window == 0:
+            moved = self.x - self.anchor
+            stuck_r2 = self.config.stuck_radius**2
+            still = self.active & (np.einsum("ni,ni->n", moved, moved) < stuck_r2)
+            self.stuck_events += int(still.sum())
+            self.anchor = self.x.copy()
+            if self.config.escape:
+                # escape mode for the next window (order of the active agents)
+                self.ctrl.set_escaping(still[self.active] if still.any() else None)
+        if progress is not None and done % progress_every == 0:
+            progress(done, self.steps, done * self.dt, self.ctrl.phi)
+        if (
+            checkpoint is not None
+            and checkpoint_every
+            and (done % checkpoint_every == 0 and done < self.steps)
+        ):
+            self.wall += time.perf_counter() - t_start
+            t_start = time.perf_counter()
+            checkpoint(self.state())
+        return t_start
 
     def _check_step(
         self,

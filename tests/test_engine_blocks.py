@@ -1,0 +1,159 @@
+"""The compiled engine loop: whole blocks of steps in one compiled call, bit for bit the same.
+
+``FirstOrderController.run_block`` takes the steps of a block inside compiled code, with their
+records and safety bookkeeping, and stops before any step where the per-step path would do
+more than the compiled kernel. A run with blocks must therefore equal the same run with one
+``step`` per step (``blocks=False``), array for array, counter for counter.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from ergocover.api import prepare
+from ergocover.sim.engine import Simulation, StopFlag
+from ergocover.sim.problem import Problem
+
+pytest.importorskip("numba")
+
+ENGINE = "simulation.engine=numba"
+CASES = [
+    ("paper-fig3", ["simulation.duration=1.0"]),
+    ("paper-fig3", ["simulation.duration=1.0", "simulation.record_every=7"]),
+    ("paper-fig3", ["simulation.duration=1.0", "simulation.record_every=64"]),
+    ("paper-fig4", ["simulation.duration=1.0"]),  # no avoidance: the bare law
+    ("paper-fig9", ["simulation.duration=1.0"]),  # the filter acts inside the kernel
+    ("swarm-32", ["simulation.duration=0.5"]),  # pairs close: blocks stop for the pair filter
+    (
+        "paper-fig3",
+        [
+            "simulation.duration=0.5",
+            "domain.lengths=[1,1,1]",
+            "basis.modes=8",
+            "target.resolution=16",
+            "agents.positions=null",
+            "agents.count=4",
+            "obstacles=[{center: [0.5, 0.5, 0.5], radius: 0.15}]",
+        ],
+    ),
+]
+IDS = ["fig3", "fig3-every7", "fig3-every64", "fig4", "fig9", "swarm-32", "fig3-3d"]
+
+
+def _problem(name: str, overrides: list[str], blocks: bool) -> Problem:
+    p = prepare(name, [ENGINE, *overrides])
+    p.controller.blocks = blocks  # type: ignore[attr-defined]
+    return p
+
+
+def _run(p: Problem, **kwargs: Any) -> Simulation:
+    sim = Simulation(p)
+    assert sim.run(**kwargs)
+    return sim
+
+
+def _assert_same(a: Simulation, b: Simulation) -> None:
+    ra, rb = a.result(), b.result()
+    for key, value in ra.arrays().items():
+        np.testing.assert_array_equal(rb.arrays()[key], value, err_msg=key)
+    assert a.ctrl.stats == b.ctrl.stats
+    sa = {k: v for k, v in ra.summary.__dict__.items() if "wall" not in k and "per_step" not in k}
+    sb = {k: v for k, v in rb.summary.__dict__.items() if "wall" not in k and "per_step" not in k}
+    assert sa == sb
+
+
+@pytest.mark.parametrize(("name", "overrides"), CASES, ids=IDS)
+def test_blocks_equal_one_step_at_a_time(name: str, overrides: list[str]) -> None:
+    fast = _run(_problem(name, overrides, True))
+    slow = _run(_problem(name, overrides, False))
+    assert slow.block_steps == 0
+    # the fast path really ran, and the per-step path took the rest
+    assert fast.block_steps > 0
+    if name != "swarm-32":
+        assert fast.block_steps == fast.steps
+    else:
+        assert fast.block_steps < fast.steps
+    _assert_same(fast, slow)
+
+
+def test_blocks_stop_for_the_guard_and_steer_out() -> None:
+    # an agent measured inside a margin at the start: the block stops, the per-step path's
+    # guard steers it out, and the blocks go on
+    runs = []
+    for blocks in (True, False):
+        p = _problem("paper-fig9", ["simulation.duration=0.3"], blocks)
+        obs = p.obstacles
+        inside = obs.centers[0] + np.array([obs.radii[0] + 0.5 * obs.margins[0], 0.0])
+        p.initial_positions[0] = inside
+        runs.append(_run(p))
+    fast, slow = runs
+    assert fast.ctrl.stats.margin_exits > 0
+    assert 0 < fast.block_steps < fast.steps
+    _assert_same(fast, slow)
+
+
+def test_progress_and_checkpoints_see_the_same_states() -> None:
+    seen: dict[bool, list[Any]] = {True: [], False: []}
+    for blocks in (True, False):
+
+        def progress(done: int, total: int, t: float, phi: float, b: bool = blocks) -> None:
+            seen[b].append(("progress", done, t, phi))
+
+        def checkpoint(state: dict[str, Any], b: bool = blocks) -> None:
+            seen[b].append(("checkpoint", {k: np.array(v) for k, v in state.items()}))
+
+        p = _problem("paper-fig3", ["simulation.duration=0.5"], blocks)
+        _run(p, progress=progress, progress_every=37, checkpoint=checkpoint, checkpoint_every=101)
+    assert len(seen[True]) == len(seen[False]) > 10
+    for a, b in zip(seen[True], seen[False], strict=True):
+        assert a[0] == b[0]
+        if a[0] == "progress":
+            assert a == b
+        else:
+            assert a[1].keys() == b[1].keys()
+            for key in a[1].keys() - {"wall"}:  # the wall clock is the one thing that differs
+                np.testing.assert_array_equal(a[1][key], b[1][key], err_msg=key)
+
+
+def test_an_interrupted_run_with_blocks_resumes_bit_for_bit() -> None:
+    over = [ENGINE, "simulation.duration=0.8", "simulation.record_every=3"]
+    full = Simulation(prepare("paper-fig3", over))
+    assert full.run()
+    sim = Simulation(prepare("paper-fig3", over))
+    flag = StopFlag()
+
+    def progress(done: int, _total: int, _t: float, _phi: float) -> None:
+        flag.stop = done >= 333
+
+    assert not sim.run(progress=progress, stop=flag, progress_every=111)
+    assert sim.done == 333 and sim.block_steps == 333
+    state = {k: np.array(v) for k, v in sim.state().items()}
+    resumed = Simulation.from_state(prepare("paper-fig3", over), state)
+    assert resumed.run()
+    assert resumed.block_steps == full.steps - 333
+    a, b = full.result(), resumed.result()
+    for key, value in a.arrays().items():
+        np.testing.assert_array_equal(b.arrays()[key], value, err_msg=key)
+
+
+@pytest.mark.parametrize(
+    ("name", "overrides"),
+    [
+        ("paper-dynamic", ["simulation.duration=0.2"]),  # moving obstacles
+        (
+            "agent-failure",
+            ["simulation.duration=0.2", "events=[{time: 0.1, kind: fail, agent: 0}]"],
+        ),
+        ("paper-fig7", ["simulation.duration=0.2"]),  # second order
+        ("u-trap", ["simulation.duration=0.2", "simulation.engine=auto"]),  # shapes
+        ("paper-fig3", ["simulation.duration=0.2", "simulation.engine=numpy"]),
+    ],
+)
+def test_worlds_the_blocks_do_not_know_take_every_step_on_the_full_path(
+    name: str, overrides: list[str]
+) -> None:
+    sim = _run(prepare(name, [ENGINE, *overrides]))
+    assert sim.block_steps == 0
