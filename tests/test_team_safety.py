@@ -582,6 +582,51 @@ def test_known_case_a_slide_towards_a_partner_outside_the_proposals_reach() -> N
     assert_team_safe(res, keep, bound, lengths)
 
 
+def test_known_case_steering_out_of_a_margin_keeps_the_speed_cap() -> None:
+    # found by the deep run: two agents beside an obstacle moving at 0.5 escaped at full force
+    # (f_max dt = 2) and were then steered out of the margin at full force again, reaching 4
+    # above the cap 2.8; the next step's guard refused the state
+    data = {
+        "domain": {"lengths": [1.0, 1.0]},
+        "basis": {"modes": 8},
+        "target": {"resolution": 16, "mask_obstacles": False},
+        "agents": {
+            "positions": [[0.145, 0.25], [0.135, 0.26]],
+            "dynamics": "second-order",
+            "f_max": 200.0,
+        },
+        "obstacles": [
+            {"center": [0.0, 0.0], "radius": 0.0625, "margin": 0.005, "band": 0.0625},
+            {
+                "center": [0.09375, 0.203125],
+                "radius": 0.0625,
+                "margin": 0.005,
+                "band": 0.03125,
+                "motion": {"kind": "constant_velocity", "velocity": [0.5, 0.0]},
+            },
+        ],
+        "avoidance": {
+            "bump": "linear_b",
+            "inter_agent": True,
+            "agent_radius": 0.0,
+            "agent_margin": 0.005,
+        },
+        "events": [],
+        "simulation": {
+            "dt": 0.01,
+            "duration": 0.4,
+            "record_every": 1,
+            "seed": 0,
+            "stuck_window": 0.2,
+        },
+    }
+    res, keep, bound, lengths = run_dict(data)
+    assert_team_safe(res, keep, bound, lengths, True, obstacles_reported=True)
+    assert res.velocities is not None
+    speeds = np.sqrt((res.velocities**2).sum(axis=-1))
+    assert speeds.max() <= 2.8125 * (1 + 1e-9)  # the guard's tolerance on the cap
+
+
 # ----------------------------------------------------------------------------- hard cases
 # an exactly representable keep-out distance, so that "exactly at contact" is exact
 HALF = 0.0078125

@@ -667,6 +667,21 @@ class SecondOrderController:
             "s_star": [float(v) for v in self.scaling.s_star],
         }
 
+    def _steer_force(self, v: FloatArray, directions: FloatArray) -> FloatArray:
+        """The force that takes ``v`` towards ``v_max`` along ``directions``, within both bounds.
+
+        Out of a margin an agent heads for the velocity ``v_max`` along the outward normal, as
+        fast as ``f_max`` allows. The straight way from ``v`` to that target stays in the ball
+        ``|v| <= v_max`` (both ends lie in it), so the next speed never exceeds the cap; full
+        force along the normal would (hypothesis found agents escaping a moving obstacle at
+        full force twice in a row, at 4 with a cap of 2.8).
+        """
+        cap = float(self.scaling.v_max)
+        if not np.isfinite(cap):
+            return np.asarray(self.f_max * (1.0 - 1e-12) * directions)
+        target = cap * (1.0 - 1e-9) * directions
+        return clip_to_bound((target - v) / self.dt, self.f_max * (1.0 - 1e-12))
+
     def set_escaping(self, mask: NDArray[np.bool_] | None) -> None:
         """No escape mode: force-bounded agents keep the braking invariant instead (no-op).
 
@@ -830,14 +845,13 @@ class SecondOrderController:
                 x, v, u, u_law, shapes, s_off, s_vel, keep_centers, obs.keepout, ovel
             )
         if shape_guard is not None:
-            u[shape_guard.steer] = (
-                self.f_max * (1.0 - 1e-12) * shape_guard.directions[shape_guard.steer]
-            )
+            st = shape_guard.steer
+            u[st] = self._steer_force(v[st], shape_guard.directions[st])
             self.stats.margin_exits += int(shape_guard.in_margin.sum())
             self.stats.recoveries += int(shape_guard.recovered.sum())
         if guard is not None:
-            # out of a margin (or recovered) along the outward normal, at full force
-            u[guard.steer] = self.f_max * (1.0 - 1e-12) * guard.directions[guard.steer]
+            # out of a margin (or recovered) along the outward normal
+            u[guard.steer] = self._steer_force(v[guard.steer], guard.directions[guard.steer])
             self.stats.margin_exits += int(guard.in_margin.sum())
             self.stats.recoveries += int(guard.recovered.sum())
         if too_fast.any():
