@@ -153,6 +153,39 @@ def _select(cond, a, b):
             return lambda cond, a, b: np.full_like(b, a) if cond else b.copy()
         return lambda cond, a, b: a.copy() if cond else np.full_like(a, b)
 
+    wide = max(getattr(a, "ndim", 0), getattr(b, "ndim", 0))
+    if cond.ndim == 1 and wide == 2:
+        # a per-point condition (P,) on component-first arrays (n, P), as np.where broadcasts
+        if not _is_scalar(a) and not _is_scalar(b):
+
+            def select_both(cond, a, b):
+                out = np.empty(a.shape)
+                for i in range(a.shape[0]):
+                    for k in range(cond.shape[0]):
+                        out[i, k] = a[i, k] if cond[k] else b[i, k]
+                return out
+
+            return select_both
+        if _is_scalar(a):
+
+            def select_b(cond, a, b):
+                out = np.empty(b.shape)
+                for i in range(b.shape[0]):
+                    for k in range(cond.shape[0]):
+                        out[i, k] = a if cond[k] else b[i, k]
+                return out
+
+            return select_b
+
+        def select_a(cond, a, b):
+            out = np.empty(a.shape)
+            for i in range(a.shape[0]):
+                for k in range(cond.shape[0]):
+                    out[i, k] = a[i, k] if cond[k] else b
+            return out
+
+        return select_a
+
     def select_arrays(cond, a, b):
         out = np.empty(cond.shape)
         for idx in np.ndindex(cond.shape):
@@ -250,44 +283,53 @@ def tables(x, omega1, cos_t, sin_t):
 
 
 @njit(cache=True, fastmath=_FAST)
-def spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b):
+def spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work):
+    """Eq. 5 and 16 in 2-D: add this step to ``S_k`` and return every ``B_j`` in ``b``.
+
+    Separable: with per-axis rows ``C^a_j = a_0 cos_0(x_j)`` and ``C^b_j = cos_1(x_j)``, the
+    step adds ``dt (C^a)^T C^b`` (times ``a_1``) to ``S``; with ``G = Lambda (S - A mu)``,
+    ``B_j = (fd_0 sin_0 . (G U1_j), a_0 cos_0 . (G U2_j))``, ``U1 = a_1 cos_1``,
+    ``U2 = fd_1 sin_1``. The three products are BLAS matrix products (``work`` holds the
+    ``(4, N, m)`` rows), faster than loops from 4 agents up.
+    """
     n_agents = cos_t.shape[1]
     m = cos_t.shape[2]
-    tmp[:, :] = 0.0
+    w1 = work[0]
+    w2 = work[1]
+    t1 = work[2]
+    t2 = work[3]
     for j in range(n_agents):
-        for ia in range(m):
-            ca = cos_t[0, j, ia] * a[0, ia]
-            for ib in range(m):
-                tmp[ia, ib] += ca * cos_t[1, j, ib]
+        for i in range(m):
+            w1[j, i] = cos_t[0, j, i] * a[0, i]
+            w2[j, i] = cos_t[1, j, i]
+    np.dot(w1.T, w2, tmp)
     for ia in range(m):
         for ib in range(m):
             traj[ia, ib] += tmp[ia, ib] * a[1, ib] * dt
             g[ia, ib] = lam[ia, ib] * (traj[ia, ib] - agent_time * mu[ia, ib])
-    u1 = np.empty(m)
-    u2 = np.empty(m)
     for j in range(n_agents):
-        for ib in range(m):
-            u1[ib] = a[1, ib] * cos_t[1, j, ib]
-            u2[ib] = fd[1, ib] * sin_t[1, j, ib]
+        for i in range(m):
+            w1[j, i] = a[1, i] * cos_t[1, j, i]
+            w2[j, i] = fd[1, i] * sin_t[1, j, i]
+    gt = g.T
+    np.dot(w1, gt, t1)
+    np.dot(w2, gt, t2)
+    for j in range(n_agents):
         bx = 0.0
         by = 0.0
         for ia in range(m):
-            t1 = 0.0
-            t2 = 0.0
-            for ib in range(m):
-                t1 += g[ia, ib] * u1[ib]
-                t2 += g[ia, ib] * u2[ib]
-            bx += fd[0, ia] * sin_t[0, j, ia] * t1
-            by += a[0, ia] * cos_t[0, j, ia] * t2
+            bx += fd[0, ia] * sin_t[0, j, ia] * t1[j, ia]
+            by += a[0, ia] * cos_t[0, j, ia] * t2[j, ia]
         b[j, 0] = bx
         b[j, 1] = by
 
 
 @njit(cache=True, fastmath=_FAST)
-def spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b):
+def spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work):
     """:func:`spectral2` in 3-D; the coefficient arrays are ``(m, m * m)`` views, ``[a, b m + c]``.
 
-    The same arguments and ranks as :func:`spectral2`, so that one step function serves both.
+    The same arguments and ranks as :func:`spectral2` (``work`` unused), so that one step
+    function serves both.
     """
     n_agents = cos_t.shape[1]
     m = cos_t.shape[2]
@@ -337,24 +379,52 @@ def spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b):
 
 
 @register_jitable
-def _add_pair(j, r, q, code, column, p, alpha_prod, acc):
-    """Add the pair (agent ``j``, obstacle with bump constants ``column``) to eq. 29."""
-    alpha = bumps.bump_alpha(code, np.sqrt(q), column)
-    field = fields.unit_field_components(r, p[j], True)  # as the kernel always normalised
-    alpha_prod[j] *= alpha
-    w = 1.0 - alpha
-    for i in range(r.shape[0]):
-        acc[j, i] += w * field[i]
-
-
-@register_jitable
 def _blend(x, p, centers, outer_sq, table, agent_outer_sq, inter, code):
-    """``V^*`` of eq. 29 for every agent: the pairs within an influence radius, ``(N, n)``."""
+    """``V^*`` of eq. 29 for every agent: the pairs within an influence radius, ``(N, n)``.
+
+    The pairs (agent and obstacle, then agent and agent by a sweep along axis 0) are listed
+    first, and the bumps (eq. 25) and unit fields (eq. 23) are evaluated once over the whole
+    list, component-first: per-pair calls would allocate their small arrays pair by pair,
+    which cost more than the arithmetic with a thousand agents. Each agent's product of
+    ``alpha`` and sum of ``(1 - alpha) F`` then run in list order (obstacles, then agents).
+    """
     n_agents, n = x.shape
     mo = centers.shape[0]
-    alpha_prod = np.ones(n_agents)
-    acc = np.zeros((n_agents, n))
     r = np.empty(n)
+    use_agents = inter and n_agents > 1
+    order = np.argsort(x[:, 0], kind="mergesort")
+    reach = np.sqrt(agent_outer_sq)
+    xs = np.empty((n_agents, n))  # positions in sorted order, for a linear scan
+    for s1 in range(n_agents):
+        xs[s1] = x[order[s1]]
+    # pass 1: how many pairs
+    count = 0
+    for j in range(n_agents):
+        for o in range(mo):
+            q = 0.0
+            for i in range(n):
+                e = x[j, i] - centers[o, i]
+                q += e * e
+            if q < outer_sq[o]:
+                count += 1
+    if use_agents:
+        for s1 in range(n_agents):
+            for s2 in range(s1 + 1, n_agents):
+                if xs[s2, 0] - xs[s1, 0] > reach:
+                    break
+                q = 0.0
+                for i in range(n):
+                    e = xs[s1, i] - xs[s2, i]
+                    q += e * e
+                if q < agent_outer_sq:
+                    count += 2
+    # pass 2: the list, component-first
+    rel = np.empty((n, count))
+    ori = np.empty((n, count))
+    dist = np.empty(count)
+    who = np.empty(count, dtype=np.intp)
+    consts = np.empty((table.shape[0], count))
+    c = 0
     for j in range(n_agents):
         for o in range(mo):
             q = 0.0
@@ -362,15 +432,14 @@ def _blend(x, p, centers, outer_sq, table, agent_outer_sq, inter, code):
                 r[i] = x[j, i] - centers[o, i]
                 q += r[i] * r[i]
             if q < outer_sq[o]:
-                _add_pair(j, r, q, code, table[:, o], p, alpha_prod, acc)
-    if inter and n_agents > 1:
-        # sweep along axis 0 over the agents sorted by their first coordinate
-        order = np.argsort(x[:, 0], kind="mergesort")
-        reach = np.sqrt(agent_outer_sq)
-        xs = np.empty((n_agents, n))  # positions in sorted order, for a linear scan
-        for s1 in range(n_agents):
-            xs[s1] = x[order[s1]]
-        column = table[:, mo]
+                for i in range(n):
+                    rel[i, c] = r[i]
+                    ori[i, c] = p[j, i]
+                dist[c] = np.sqrt(q)
+                who[c] = j
+                consts[:, c] = table[:, o]
+                c += 1
+    if use_agents:
         for s1 in range(n_agents):
             for s2 in range(s1 + 1, n_agents):
                 if xs[s2, 0] - xs[s1, 0] > reach:
@@ -380,11 +449,35 @@ def _blend(x, p, centers, outer_sq, table, agent_outer_sq, inter, code):
                     r[i] = xs[s1, i] - xs[s2, i]
                     q += r[i] * r[i]
                 if q < agent_outer_sq:
-                    _add_pair(order[s1], r, q, code, column, p, alpha_prod, acc)
-                    _add_pair(order[s2], -r, q, code, column, p, alpha_prod, acc)
+                    j1 = order[s1]
+                    j2 = order[s2]
+                    for i in range(n):
+                        rel[i, c] = r[i]
+                        ori[i, c] = p[j1, i]
+                        rel[i, c + 1] = -r[i]
+                        ori[i, c + 1] = p[j2, i]
+                    dist[c] = np.sqrt(q)
+                    dist[c + 1] = dist[c]
+                    who[c] = j1
+                    who[c + 1] = j2
+                    consts[:, c] = table[:, mo]
+                    consts[:, c + 1] = table[:, mo]
+                    c += 2
+    alpha_prod = np.ones(n_agents)
+    acc = np.zeros((n_agents, n))
+    if count:
+        alpha = bumps.bump_alpha(code, dist, consts)
+        field = fields.unit_field_components(rel, ori, True)  # as the kernel always normalised
+        for c in range(count):
+            j = who[c]
+            alpha_prod[j] *= alpha[c]
+            w = 1.0 - alpha[c]
+            for i in range(n):
+                acc[j, i] += w * field[i, c]
     direction = np.empty((n_agents, n))
     for j in range(n_agents):
-        direction[j] = alpha_prod[j] * -p[j] + acc[j]
+        for i in range(n):
+            direction[j, i] = alpha_prod[j] * -p[j, i] + acc[j, i]
     return direction
 
 
@@ -470,6 +563,7 @@ def _entry_points(token: int):
         tmp,
         g,
         b,
+        work,
         centers,
         outer_sq,
         table,
@@ -491,9 +585,9 @@ def _entry_points(token: int):
             return
         tables(x, omega1, cos_t, sin_t)
         if cos_t.shape[0] == 2:
-            spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b)
+            spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
         else:
-            spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b)
+            spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
         _avoid(
             x,
             b,
@@ -694,6 +788,7 @@ class NumbaStep:
         self.tmp = np.empty(self.lam.shape)
         self.g = np.empty(self.lam.shape)
         self.b = np.empty((n_agents, n))
+        self.work = np.empty((4, n_agents, m))  # the rows of spectral2's matrix products
         self.dt = float(dt)
         self.u_max = float(u_max)
         self.use_avoid = avoidance is not None
@@ -761,6 +856,7 @@ class NumbaStep:
             self.tmp,
             self.g,
             self.b,
+            self.work,
             self._centers,
             self.outer_sq,
             self.table,
@@ -847,6 +943,7 @@ class NumbaStep:
             self.tmp,
             self.g,
             self.b,
+            self.work,
             self._centers,
             self.outer_sq,
             self.table,
@@ -912,6 +1009,7 @@ def _block_entry(token: int):
         tmp,
         g,
         b,
+        work,
         centers,
         outer_sq,
         table,
@@ -989,6 +1087,7 @@ def _block_entry(token: int):
                 tmp,
                 g,
                 b,
+                work,
                 centers,
                 outer_sq,
                 table,
