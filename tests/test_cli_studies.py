@@ -128,3 +128,13 @@ def test_an_interrupted_sweep_keeps_its_runs_and_resumes(tmp_path: Path) -> None
     r = run_cli("sweep", "slow.yaml", "--out", "s", "--workers", "0", cwd=tmp_path)
     assert r.returncode == 0 and f"skipped {done}" in r.stderr
     assert len(read_rows(tmp_path / "s")) == 24
+
+
+@pytest.mark.parametrize("command", ["sweep", "report", "view"])
+def test_help_shows_the_defaults(command: str, tmp_path: Path) -> None:
+    # rich reads an unescaped "[default: x]" as markup and drops it, leaving a stray " ."
+    r = run_cli(command, "--help", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    text = " ".join(r.stdout.split())
+    assert "[default:" in text
+    assert " ." not in text.replace("..", "")

@@ -336,3 +336,17 @@ def test_keys_with_control_characters_cannot_break_the_message_into_lines(key: s
     assert lines[0] == "damaged.yaml: invalid scenario"
     assert all(line.startswith("  - ") for line in lines[1:])
     assert any("unknown key" in line for line in lines[1:])
+
+
+def test_a_step_too_long_for_several_obstacles_is_one_message() -> None:
+    data = base()
+    data["obstacles"] = [
+        {"center": [0.3, 0.3], "radius": 0.1, "band": 0.02},
+        {"center": [0.7, 0.7], "radius": 0.1},
+    ]
+    data["simulation"] = {"dt": 0.02, "duration": 1}
+    msg = _invalid(data)
+    lines = [line for line in msg.splitlines() if "could not act in time" in line]
+    assert len(lines) == 1
+    assert "obstacles[0], obstacles[1]" in lines[0] and "as small as 0.03" in lines[0]
+    assert "use dt <= 0.006" in lines[0]

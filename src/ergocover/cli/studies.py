@@ -75,7 +75,7 @@ def sweep(
     ] = None,
     out: Annotated[
         Path | None,
-        typer.Option("--out", "-o", help="Sweep folder [default: out/sweeps/<name>]."),
+        typer.Option("--out", "-o", help="Sweep folder \\[default: out/sweeps/<name>]."),
     ] = None,
     workers: Annotated[
         int,
@@ -201,7 +201,7 @@ def sweep(
 def report(
     folder: Annotated[Path, typer.Argument(help="A folder written by `ergocover sweep`.")],
     out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Output file [default: DIR/report.html].")
+        Path | None, typer.Option("--out", "-o", help="Output file \\[default: DIR/report.html].")
     ] = None,
 ) -> None:
     """Write report.html: distributions and medians per method, one self-contained page.\f
@@ -228,14 +228,14 @@ def view(
     ],
     run: Annotated[
         str | None,
-        typer.Option(help="In a sweep folder: the run id or row index [default: the first]."),
+        typer.Option(help="In a sweep folder: the run id or row index \\[default: the first]."),
     ] = None,
     radius: Annotated[
         float | None,
-        typer.Option(help="Sensor radius of the coverage layer [default: the sweep's, or 0.05]."),
+        typer.Option(help="Sensor radius of the coverage layer \\[default: the sweep's, or 0.05]."),
     ] = None,
     out: Annotated[
-        Path | None, typer.Option("--out", "-o", help="Output file [default: RUN/view.html].")
+        Path | None, typer.Option("--out", "-o", help="Output file \\[default: RUN/view.html].")
     ] = None,
 ) -> None:
     """Write view.html: the run with a time slider, layers and linked phi(t), coverage(t).\f

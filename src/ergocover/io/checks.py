@@ -182,14 +182,25 @@ def _physical_problems(s: Scenario) -> list[str]:
             f"({0.5 * lengths.min():g}); reduce agents.u_max or simulation.dt"
         )
     if s.avoidance.enabled and s.agents.dynamics == "first-order":
-        for where, margin, band in _margins(s):
-            room = margin + band
-            if step > room:
-                problems.append(
-                    f"{where}: the step u_max*dt = {step:g} is longer than margin + band = "
-                    f"{room:g}, so the avoidance law could not act in time; "
-                    f"use dt <= {room / s.agents.u_max:g} or a wider band"
-                )
+        short = [(where, margin + band) for where, margin, band in _margins(s)]
+        short = [(where, room) for where, room in short if step > room]
+        if short:
+            # one message for all of them: the smallest room decides the step
+            room = min(r for _, r in short)
+            wheres = [w for w, _ in short]
+            listed = ", ".join(wheres[:6]) + (
+                f" and {len(wheres) - 6} more" if len(wheres) > 6 else ""
+            )
+            rooms = (
+                f"margin + band = {room:g}"
+                if len(short) == 1
+                else (f"their margin + band (as small as {room:g})")
+            )
+            problems.append(
+                f"{listed}: the step u_max*dt = {step:g} is longer than {rooms}, so the "
+                f"avoidance law could not act in time; use dt <= {room / s.agents.u_max:g} or "
+                "a wider band"
+            )
     problems.extend(_motion_problems(s, lengths))
     problems.extend(_event_problems(s, lengths))
     problems.extend(_box_problems(s, lengths))
