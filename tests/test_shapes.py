@@ -101,7 +101,8 @@ def test_polygon_orientation_and_convexity() -> None:
     [
         ([[0, 0], [1, 1], [1, 0], [0, 1]], "self-intersecting: edge 0"),
         ([[0, 0], [1, 0], [1, 1], [0.5, -0.5], [0, 1]], "self-intersecting"),
-        ([[0, 0], [1, 0], [2, 0]], "self-intersecting: edge 2"),
+        ([[0, 0], [1, 0], [2, 0]], "zero area .its vertices are collinear"),
+        ([[0, 0], [1, 0], [2, 0], [0.5, 0]], "zero area"),
         ([[0, 0], [1, 0]], "at least 3 vertices"),
         ([[0, 0], [1, 0], [1, 0], [0, 1]], "coincide"),
         ([[0, 0], [2, 0], [1, 0], [1, 1]], "self-intersecting"),

@@ -1050,6 +1050,9 @@ def validate_polygon(vertices: ArrayLike) -> FloatArray:
             f"polygon vertices {i} and {(i + 1) % len(v)} coincide at {v[i].tolist()}; "
             "remove the repeated vertex"
         )
+    # all on one line: say so (the edges would otherwise be reported as crossing)
+    if np.linalg.svd(v - v.mean(axis=0), compute_uv=False)[-1] <= 1e-12 * scale:
+        raise ShapeError("the polygon has zero area (its vertices are collinear)")
     m = v.shape[0]
     i_idx, j_idx = np.triu_indices(m, k=1)
     adjacent = (j_idx == i_idx + 1) | ((i_idx == 0) & (j_idx == m - 1))
