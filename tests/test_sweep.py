@@ -253,3 +253,32 @@ def test_sweep_files_with_a_relative_base(tmp_path: Path) -> None:
     assert [p.scenario["agents"]["u_max"] for p in pts] == [1, 2]
     with pytest.raises(SweepError, match="no such file"):
         load_sweep(tmp_path / "missing.yaml")
+
+
+def test_notes_say_when_seeds_change_nothing_and_when_a_world_replaces_the_base() -> None:
+    from ergocover.io.sweep import expand, sweep_from_dict, sweep_notes
+
+    fixed = sweep_from_dict(
+        {"name": "s", "base": "paper-fig3", "axes": {"simulation.seed": [0, 1]}}
+    )
+    notes = sweep_notes(fixed, expand(fixed))
+    assert len(notes) == 1 and "every seed gives the same run" in notes[0]
+    random_starts = sweep_from_dict(
+        {
+            "name": "s",
+            "base": "paper-fig3",
+            "set": {"agents.positions": None, "agents.count": 4},
+            "axes": {"simulation.seed": [0, 1]},
+        }
+    )
+    assert sweep_notes(random_starts, expand(random_starts)) == []
+    walks = sweep_from_dict(
+        {"name": "s", "base": "dynamic-random", "axes": {"simulation.seed": [0, 1]}}
+    )
+    assert sweep_notes(walks, expand(walks)) == []  # its random walks follow the seed
+    world = sweep_from_dict({"name": "s", "base": "paper-fig3", "world": {"count": 2}})
+    notes = sweep_notes(world, expand(world))
+    assert notes == [
+        "note: world replaces the base scenario's 4 obstacles and its agent starts with those "
+        "of each random world"
+    ]

@@ -134,7 +134,13 @@ def sweep(
     quiet
         ``--quiet``/``-q``: no progress bar.
     """
-    from ergocover.io.sweep import builtin_sweep_dir, builtin_sweep_names, expand, load_sweep
+    from ergocover.io.sweep import (
+        builtin_sweep_dir,
+        builtin_sweep_names,
+        expand,
+        load_sweep,
+        sweep_notes,
+    )
 
     if list_:
         import yaml
@@ -150,6 +156,8 @@ def sweep(
         _fail(f"--workers must be >= 0, got {workers}")
     spec, base = _guard(lambda: load_sweep(sweep_file))
     points = _guard(lambda: expand(spec, base))
+    for note in _guard(lambda: sweep_notes(spec, points, base)):
+        typer.echo(note, err=True)
     folder = out if out is not None else Path("out") / "sweeps" / spec.name
     if dry_run:
         typer.echo(f"{spec.name}: {len(points)} points, valid; would write {folder}")

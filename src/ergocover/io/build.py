@@ -600,6 +600,30 @@ def sim_config(s: Scenario, initial_positions: FloatArray) -> SimConfig:
     )
 
 
+def seed_matters(s: Scenario) -> bool:
+    """Whether ``simulation.seed`` changes anything in a run of ``s``.
+
+    It seeds the random agent starts (no ``agents.positions``), the random-walk obstacles
+    without a seed of their own, the places of joining agents without a ``position``, and the
+    random-walk method. A scenario without any of these runs the same whatever the seed.
+
+    Parameters
+    ----------
+    s
+        The scenario.
+
+    Returns
+    -------
+    bool
+        ``False`` when every seed gives the same run.
+    """
+    if s.agents.positions is None or s.method == "random-walk":
+        return True
+    if any(isinstance(o.motion, RandomWalkSpec) and o.motion.seed is None for o in s.obstacles):
+        return True
+    return any(e.kind == "join" and e.position is None for e in s.events)
+
+
 def has_shapes(s: Scenario) -> bool:
     """Whether the scenario has a map or an obstacle other than a circle or sphere.
 

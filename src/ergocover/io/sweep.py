@@ -642,6 +642,48 @@ def _point(
     )
 
 
+def sweep_notes(spec: SweepSpec, points: list[RunSpec], base_dir: Path | None = None) -> list[str]:
+    """What a sweep does that its author may not expect, one line each (empty: nothing).
+
+    * a ``simulation.seed`` axis over runs that nothing random depends on (agent starts
+      given, no random walks or random joins): every seed gives the same run;
+    * a random-world generator replaces the base scenario's obstacles and agent starts.
+
+    Parameters
+    ----------
+    spec
+        The sweep.
+    points
+        Its expansion (:func:`expand`).
+    base_dir
+        As in :func:`expand`.
+
+    Returns
+    -------
+    list of str
+        The notes.
+    """
+    from ergocover.io.build import seed_matters
+
+    out: list[str] = []
+    if "simulation.seed" in spec.axes and spec.world is None and points:
+        if not any(seed_matters(scenario_from_dict(p.scenario)) for p in points):
+            out.append(
+                "note: axes.simulation.seed varies, but nothing in these runs is random (agent "
+                "starts given, no random walks or random joins, no random-walk method): every "
+                "seed gives the same run; drop agents.positions (random starts) to vary them"
+            )
+    if spec.world is not None:
+        base = _base_dict(spec, base_dir)
+        n_obs = len(base.get("obstacles") or [])
+        if n_obs or (base.get("agents") or {}).get("positions"):
+            out.append(
+                f"note: world replaces the base scenario's {n_obs} obstacles and its agent "
+                "starts with those of each random world"
+            )
+    return out
+
+
 def _describe(params: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v}" for k, v in params.items()) or "no axes"
 
