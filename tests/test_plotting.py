@@ -272,7 +272,9 @@ def test_metric_marks_agent_events() -> None:
     ]
     assert {"join: agent 2", "fail: agent 1"} <= set(_labels(drawn.legend))
     plain = plot_metric(ergocover.run("paper-fig3", overrides=["simulation.duration=0.05"]))
-    assert plain.events == [] and _labels(plain.legend) == [r"$\phi(t)$"]
+    # one legend for both curves: phi on the left axis, coverage on the right
+    assert plain.events == [] and _labels(plain.legend) == [r"$\phi(t)$", "coverage (r = 0.05)"]
+    assert plain.coverage is not None and plain.legend.axes is plain.coverage.axes
     plt.close(plain.figure)
 
 

@@ -525,8 +525,15 @@ def plot_metric(result: Result, ax: Any = None, *, pyplot: bool = True) -> Metri
     text, look = style.heading(result, "ergodic metric")
     heading = ax.set_title(text, fontsize=10, **look)
     ax.grid(True, which="both", alpha=0.3)
-    legend = ax.legend(fontsize=8)
     cover = _coverage_curve(ax, result)
+    handles, names = ax.get_legend_handles_labels()
+    if cover is not None:
+        # one legend for both axes, on the twin axes drawn last so that no curve hides it
+        handles.append(cover)
+        names.append(cover.get_label())
+        legend = cover.axes.legend(handles, names, fontsize=8)
+    else:
+        legend = ax.legend(handles, names, fontsize=8)
     return MetricArtists(
         figure=fig,
         ax=ax,
