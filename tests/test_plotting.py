@@ -192,6 +192,12 @@ def test_legend_colours_and_names(tmp_path: Path) -> None:
     # the animation's legend, beside the domain
     scene = _Scene(res, trail=0.5, size=640)
     assert "trail (last 0.5 s)" in _labels(scene.fig.legends[0])
+    # the red x of an agent inside an obstacle is listed only for a run that had one
+    safe = ergocover.run("paper-fig3", overrides=["simulation.duration=0.05"])
+    assert "agent inside an obstacle" not in _labels(_Scene(safe, 0.5, 320).fig.legends[0])
+    bare = ergocover.run("paper-fig4", overrides=["simulation.duration=1.0"])
+    assert bare.summary["samples_inside_obstacles"] > 0
+    assert "agent inside an obstacle" in _labels(_Scene(bare, 0.5, 320).fig.legends[0])
     # distinct colours for any number of agents
     for n in (4, 10, 11, 16, 20, 21, 40):
         colors = agent_colors(n)

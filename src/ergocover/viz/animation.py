@@ -377,7 +377,8 @@ class _Scene:
         handles = style.legend_handles(
             margins=any(p.rings or p.shapes for p in self.panels),
             low_density=False,
-            inside=result.obstacle_radii.size > 0 or self.panels[0].world is not None,
+            # the red x only where the run has samples inside (the baseline without avoidance)
+            inside=_has_inside(result, self.panels[0].world is not None),
             obstacle_paths=False,
             failed=any(ev.kind == "fail" for ev in style.agent_events(result)),
             starts=False,
@@ -774,3 +775,11 @@ def animate_folder(
         trail=trail,
         fmt=fmt,
     )
+
+
+def _has_inside(result: Result, shaped: bool) -> bool:
+    """Whether the run recorded an agent inside an obstacle (the legend's red ``x``)."""
+    count = result.summary.get("samples_inside_obstacles")
+    if isinstance(count, (int, float)):
+        return count > 0
+    return result.obstacle_radii.size > 0 or shaped  # no summary: it may happen
