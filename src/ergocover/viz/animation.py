@@ -376,6 +376,7 @@ class _Scene:
         fig.text(*layout.heading, heading, ha="center", va="bottom", fontsize=10 * fs, **look)
         handles = style.legend_handles(
             margins=any(p.rings or p.shapes for p in self.panels),
+            map_cells=self.panels[0].world is not None and self.panels[0].world.grid is not None,
             low_density=False,
             # the red x only where the run has samples inside (the baseline without avoidance)
             inside=_has_inside(result, self.panels[0].world is not None),

@@ -30,7 +30,7 @@ from ergocover.viz import style
 FloatArray = NDArray[np.float64]
 
 #: Face and keep-out styles (as the circles of :mod:`ergocover.viz.style`).
-MAP_GREY = "0.55"
+MAP_GREY = style.MAP_GREY
 _OUTLINE_POINTS = 120
 _CONTOUR_CELLS = 160
 

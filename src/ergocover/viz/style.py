@@ -290,6 +290,10 @@ def heading(result: Result, what: str) -> tuple[str, dict[str, Any]]:
     return text, {}
 
 
+#: Grey of a map's occupied cells (the background image of map scenarios).
+MAP_GREY = "0.55"
+
+
 def legend_handles(
     *,
     margins: bool,
@@ -298,6 +302,7 @@ def legend_handles(
     obstacle_paths: bool,
     failed: bool,
     starts: bool = True,
+    map_cells: bool = False,
     failed_marker: str = "X",
     trail_label: str = "agent trail",
     inside_label: str = "sample inside an obstacle",
@@ -309,6 +314,8 @@ def legend_handles(
     margins, low_density, inside, obstacle_paths, failed, starts
         Whether keep-out circles, the low-density region, samples inside obstacles, paths of
         moving obstacles, failed agents and start markers are drawn.
+    map_cells
+        Whether a map's occupied cells are drawn (grey).
     failed_marker
         The marker of a failed agent (``"X"`` in snapshots, a hollow ``"o"`` in animations).
     trail_label, inside_label
@@ -325,6 +332,8 @@ def legend_handles(
     out: list[Any] = [
         Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle"),
     ]
+    if map_cells:
+        out.append(Patch(facecolor=MAP_GREY, label="occupied map cell"))
     if margins:
         out.append(
             Patch(fill=False, edgecolor=OBSTACLE_EDGE, ls="--", label="keep-out (radius + margin)")
