@@ -204,3 +204,22 @@ def test_map_first_contact_is_exact() -> None:
     wall = GridShape(OccupancyGrid(cells, 0.1, np.zeros(2)))
     start = np.array([[0.7, 0.5 + 0.15]])
     assert wall.first_contact(start, np.array([[0.3, 0.0]]), 0.15)[0] == 1.0
+
+
+def test_messages_of_a_map_scenario_quote_the_maps_frame() -> None:
+    from ergocover.core.errors import ScenarioError
+    from ergocover.io.build import build_problem
+    from ergocover.io.loading import load_scenario
+
+    def message(overrides: list[str]) -> str:
+        with pytest.raises(ScenarioError) as err:
+            build_problem(load_scenario("map-office", ["simulation.duration=0.1", *overrides]))
+        return str(err.value)
+
+    msg = message(["agents.positions=[[-10.0, 0.0], [30, 0.0]]"])
+    assert "agents.positions[1] [30.0, 0.0] is outside the map ([-10.0, -7.5]..[10.0, 7.5])" in msg
+    assert "agents.positions[0] [-10.0, 0.0] starts inside the margin of the map" in msg
+    msg = message(["events=[{time: 0.05, kind: join, position: [-9.99, 0.0]}]"])
+    assert "joining at t = 0.05 at [-9.99, 0.0]" in msg
+    msg = message(["obstacles=[{center: [15, 0], radius: 0.3}]"])
+    assert "obstacles[0].center [15.0, 0.0] lies outside the map" in msg

@@ -219,6 +219,7 @@ def resolve_events(
     motion: ObstacleMotion,
     n0: int,
     world: World | None = None,
+    origin: FloatArray | None = None,
 ) -> list[AgentEvent]:
     """The scenario's agent events as the engine needs them.
 
@@ -235,6 +236,8 @@ def resolve_events(
         Agents at the start; joining agents get the ids ``n0, n0 + 1, ...``.
     world
         Shaped obstacles and the map (joins start outside their margins too).
+    origin
+        A map's origin: messages quote positions in the map's frame, as the file does.
 
     Returns
     -------
@@ -269,8 +272,10 @@ def resolve_events(
                 np.any(shapes.distance_normal(pos[None], offsets)[0] < shapes.margins)
             )
             if np.any(d < now.keepout) or in_shape:
+                at = pos if origin is None else pos + origin
+                shown = [float(f"{v:.10g}") for v in at.tolist()]
                 raise ScenarioError(
-                    f"{s.name}: the agent joining at t = {e.time:g} at {e.position} would start "
+                    f"{s.name}: the agent joining at t = {e.time:g} at {shown} would start "
                     "inside an obstacle's margin at that time"
                 )
         out.append(AgentEvent(step, "join", next_id, pos))
@@ -790,7 +795,7 @@ def build_problem(s: Scenario) -> ScenarioProblem:
         )
         dynamics = SingleIntegrator()
     check_pair(controller, dynamics)
-    events = resolve_events(s, domain, obstacles, motion, x0.shape[0], world)
+    events = resolve_events(s, domain, obstacles, motion, x0.shape[0], world, frame_origin(user))
     problem = ScenarioProblem(
         sim_config(user, x0),
         domain,

@@ -32,6 +32,7 @@ from ergocover.io.schema import (
 )
 from ergocover.io.world import (
     build_shapes,
+    frame_origin,
     internal_scenario,
     map_margin_band,
     map_problems,
@@ -76,22 +77,25 @@ def check_scenario(s: Scenario, source: str | None = None) -> None:
     """
     label = source or s.name
     problems = map_problems(s)
+    origin = np.zeros(len(s.domain.lengths))
     if not problems:
-        # a map's scenario is in the map's frame: check it in the domain's own frame
+        # a map's scenario is in the map's frame: check it in the domain's own frame, and
+        # quote positions in the map's frame, as the user wrote them
+        origin = frame_origin(s)
         s = internal_scenario(s)
-        problems = _shape_problems(s) + shape_problems(s)
+        problems = _shape_problems(s, origin) + shape_problems(s)
     # the physical checks below assume the shapes are right
     if not problems:
-        problems = _physical_problems(s)
+        problems = _physical_problems(s, origin)
     if problems:
-        frame = ""
-        if s.map is not None:
-            frame = " (positions relative to the map's lower-left corner)"
-        raise ScenarioError(f"{label}: invalid scenario{frame}\n  - " + "\n  - ".join(problems))
+        raise ScenarioError(f"{label}: invalid scenario\n  - " + "\n  - ".join(problems))
 
 
-def _shape_problems(s: Scenario) -> list[str]:
-    """Dimensions of every vector, the step count and the sizes of the work."""
+def _shape_problems(s: Scenario, origin: FloatArray | None = None) -> list[str]:
+    """Dimensions of every vector, the step count and the sizes of the work.
+
+    ``origin``: a map's origin, to quote positions in the file's frame.
+    """
     n = s.ndim
     lengths = np.asarray(s.domain.lengths)
     problems: list[str] = []
@@ -100,9 +104,16 @@ def _shape_problems(s: Scenario) -> list[str]:
         if len(center) != n:
             problems.append(f"obstacles[{i}].center has {len(center)} coordinates, need {n}")
         elif np.any(np.asarray(center) < 0) or np.any(np.asarray(center) > lengths):
-            problems.append(
-                f"obstacles[{i}].center {center} lies outside the domain {s.domain.lengths}"
-            )
+            if origin is None or not np.any(origin):
+                problems.append(
+                    f"obstacles[{i}].center {center} lies outside the domain {s.domain.lengths}"
+                )
+            else:
+                lo, hi = _user(np.zeros_like(lengths), origin), _user(lengths, origin)
+                problems.append(
+                    f"obstacles[{i}].center {_user(np.asarray(center), origin)} lies outside "
+                    f"the map ({lo}..{hi})"
+                )
         elif o.is_circle:
             corners = np.array(np.meshgrid(*[[0.0, L] for L in lengths])).reshape(n, -1).T
             if np.all(np.linalg.norm(corners - np.asarray(center), axis=1) <= o.extent):
@@ -167,7 +178,7 @@ def _shape_problems(s: Scenario) -> list[str]:
     return problems
 
 
-def _physical_problems(s: Scenario) -> list[str]:
+def _physical_problems(s: Scenario, origin: FloatArray) -> list[str]:
     """Step lengths against margins and the domain, motions, events, density boxes, starts."""
     lengths = np.asarray(s.domain.lengths)
     problems: list[str] = []
@@ -205,7 +216,8 @@ def _physical_problems(s: Scenario) -> list[str]:
     problems.extend(_event_problems(s, lengths))
     problems.extend(_box_problems(s, lengths))
     if s.agents.positions is not None:
-        problems.extend(_start_problems(s, np.asarray(s.agents.positions, dtype=float), lengths))
+        pos = np.asarray(s.agents.positions, dtype=float)
+        problems.extend(_start_problems(s, pos, lengths, origin))
     return problems
 
 
@@ -218,12 +230,24 @@ def _margins(s: Scenario) -> list[tuple[str, float, float]]:
     return out
 
 
-def _start_problems(s: Scenario, pos: FloatArray, lengths: FloatArray) -> list[str]:
-    """Given starts lie in the domain, outside obstacles, and apart with inter-agent avoidance."""
+def _user(p: FloatArray, origin: FloatArray) -> list[float]:
+    """A position as the scenario file wrote it (a map's frame), without rounding noise."""
+    return [float(f"{v:.10g}") for v in (np.asarray(p) + origin).tolist()]
+
+
+def _start_problems(
+    s: Scenario, pos: FloatArray, lengths: FloatArray, origin: FloatArray
+) -> list[str]:
+    """Given starts lie in the domain, outside obstacles, and apart with inter-agent avoidance.
+
+    ``pos`` are in the domain's own frame; messages quote them in the file's (``+ origin``).
+    """
     out: list[str] = []
+    lo, hi = _user(np.zeros_like(lengths), origin), _user(lengths, origin)
     for j, p in enumerate(pos):
         if np.any(p < 0) or np.any(p > lengths):
-            out.append(f"agents.positions[{j}] {p.tolist()} is outside the domain")
+            box = "the domain" if not np.any(origin) else f"the map ({lo}..{hi})"
+            out.append(f"agents.positions[{j}] {_user(p, origin)} is outside {box}")
     shapes, index = build_shapes(s)
     if len(shapes):
         d, _ = shapes.distance_normal(pos)
@@ -233,7 +257,7 @@ def _start_problems(s: Scenario, pos: FloatArray, lengths: FloatArray) -> list[s
             name = "the map" if index[k] < 0 else f"obstacles[{index[k]}] ({it.shape.kind})"
             for j in (int(v) for v in np.flatnonzero(d[:, k] < limit)):
                 out.append(
-                    f"agents.positions[{j}] {pos[j].tolist()} starts {what} {name} (signed "
+                    f"agents.positions[{j}] {_user(pos[j], origin)} starts {what} {name} (signed "
                     f"distance {d[j, k]:.4g} < {limit:g}); move it out"
                 )
     for i, o in enumerate(s.obstacles):
@@ -244,7 +268,7 @@ def _start_problems(s: Scenario, pos: FloatArray, lengths: FloatArray) -> list[s
         what = "inside the margin of" if s.avoidance.enabled else "inside"
         for j in (int(v) for v in np.flatnonzero(d < limit)):
             out.append(
-                f"agents.positions[{j}] {pos[j].tolist()} starts {what} obstacles[{i}] "
+                f"agents.positions[{j}] {_user(pos[j], origin)} starts {what} obstacles[{i}] "
                 f"(distance {d[j]:.4g} to its centre < {limit:g}); move it out"
             )
     if s.avoidance.enabled and s.avoidance.inter_agent and len(pos) > 1:
@@ -252,7 +276,7 @@ def _start_problems(s: Scenario, pos: FloatArray, lengths: FloatArray) -> list[s
         for row in np.flatnonzero(counts > 1).tolist():
             same = np.flatnonzero(inverse.ravel() == row).tolist()
             out.append(
-                f"agents.positions{same} are all the point {uniq[row].tolist()}; with "
+                f"agents.positions{same} are all the point {_user(uniq[row], origin)}; with "
                 "avoidance.inter_agent the field between them is undefined; move them apart "
                 "or set avoidance.inter_agent: false"
             )
