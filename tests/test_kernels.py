@@ -173,3 +173,50 @@ def test_quick_safety_tests_catch_the_unsafe_cases() -> None:
     # the reach of the steps counts: 0.1 apart, keep 0.05, two steps of 0.03 each
     fast = np.array([[3.0, 0.0], [-3.0, 0.0]])
     assert not _numba.pairs_are_apart(np.array([[0.1, 0.1], [0.2, 0.1]]), fast, 0.01, 0.05)
+
+
+# ------------------------------------------------------------ the compiled neighbour search
+def _brute_pairs(x: np.ndarray, radius: float) -> set[tuple[int, int]]:
+    a, b = np.triu_indices(x.shape[0], k=1)
+    d2 = ((x[a] - x[b]) ** 2).sum(axis=1)
+    keep = d2 < radius * radius
+    return set(zip(a[keep].tolist(), b[keep].tolist(), strict=True))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(2, 300),
+    st.sampled_from([2, 3]),
+    st.floats(0.001, 0.5),
+    st.sampled_from(["uniform", "clustered", "one point", "a line"]),
+    st.integers(0, 2**16),
+)
+def test_compiled_close_pairs_are_exactly_the_close_pairs(
+    n_points: int, ndim: int, radius: float, layout: str, seed: int
+) -> None:
+    k = pytest.importorskip("ergocover.control._numba")
+    rng = np.random.default_rng(seed)
+    x = rng.random((n_points, ndim))
+    if layout == "clustered":
+        x = 0.5 + 0.01 * rng.standard_normal((n_points, ndim))
+    elif layout == "one point":
+        x[:] = x[0]
+    elif layout == "a line":
+        x[:, 1:] = 0.25
+    pa, pb = k._close_pairs(x, radius * radius)
+    got = list(zip(pa.tolist(), pb.tolist(), strict=True))
+    assert len(got) == len(set(got))  # each pair once
+    assert set(got) == _brute_pairs(x, radius)
+    assert all(a < b for a, b in got)
+    assert k._apart(x, radius * radius) == (not got)
+
+
+def test_compiled_grid_memory_is_linear_in_the_agents() -> None:
+    k = pytest.importorskip("ergocover.control._numba")
+    rng = np.random.default_rng(0)
+    for n_points in (100, 10_000):
+        # a huge, sparse world: cells as wide as the radius would be 10^10 of them
+        x = rng.random((n_points, 2)) * 1e4
+        ncell, lin, starts, order = k._grid(x, 0.1)
+        assert starts.size <= 4 * n_points + 2 and lin.size == order.size == n_points
+        assert sorted(order.tolist()) == list(range(n_points))

@@ -378,52 +378,174 @@ def spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, wor
         b[j, 2] = bz
 
 
+#: Up to this many agents the pair scan compares every pair (no grid).
+_DENSE = 16
+#: Pairs the blend evaluates at a time: the chunk's arrays stay in the cache.
+_CHUNK = 2048
+
+
+@register_jitable
+def _grid(x, radius):
+    """A cell grid over the points' bounding box: cells at least ``radius`` wide, at most about
+    ``4 N`` of them. Returns ``(ncell, lin, starts, order)``: agent ``j`` is in cell ``lin[j]``,
+    and the agents of cell ``c`` are ``order[starts[c]:starts[c + 1]]``, in increasing index (a
+    counting sort: linear time and memory)."""
+    n_agents, n = x.shape
+    lo = np.empty(n)
+    ext = np.empty(n)
+    for i in range(n):
+        a = x[0, i]
+        b = x[0, i]
+        for j in range(1, n_agents):
+            a = min(a, x[j, i])
+            b = max(b, x[j, i])
+        lo[i] = a
+        ext[i] = max(b - a, radius)
+    vol = 1.0
+    for i in range(n):
+        vol *= ext[i]
+    cell = max(radius, (vol / (4.0 * n_agents)) ** (1.0 / n))
+    ncell = np.empty(n, dtype=np.int64)
+    total = 1
+    for i in range(n):
+        ncell[i] = max(int(ext[i] / cell), 1)
+        total *= ncell[i]
+    lin = np.empty(n_agents, dtype=np.int64)
+    for j in range(n_agents):
+        idx = 0
+        for i in range(n):
+            c = min(max(int((x[j, i] - lo[i]) / cell), 0), ncell[i] - 1)
+            idx = idx * ncell[i] + c
+        lin[j] = idx
+    starts = np.zeros(total + 1, dtype=np.int64)
+    for j in range(n_agents):
+        starts[lin[j] + 1] += 1
+    for c in range(total):
+        starts[c + 1] += starts[c]
+    fill = starts[:-1].copy()
+    order = np.empty(n_agents, dtype=np.int64)
+    for j in range(n_agents):
+        order[fill[lin[j]]] = j
+        fill[lin[j]] += 1
+    return ncell, lin, starts, order
+
+
+@register_jitable
+def _pair_scan(x, radius_sq, pa, pb, first_only):
+    """Count (and with room in ``pa``, ``pb``, list) the pairs ``a < b`` closer than
+    ``sqrt(radius_sq)``; each agent meets the agents of the ``3^n`` cells around its own.
+
+    The order is fixed: ``a`` increasing, then the cells, then ``b`` increasing. With
+    ``first_only`` the scan stops at the first pair.
+    """
+    n_agents, n = x.shape
+    count = 0
+    if n_agents <= _DENSE:
+        # a handful of agents: every pair, in index order (the grid costs more than it saves)
+        for a in range(n_agents):
+            for b in range(a + 1, n_agents):
+                q = 0.0
+                for i in range(n):
+                    e = x[a, i] - x[b, i]
+                    q += e * e
+                if q < radius_sq:
+                    if count < pa.size:
+                        pa[count] = a
+                        pb[count] = b
+                    count += 1
+                    if first_only:
+                        return count
+        return count
+    ncell, lin, starts, order = _grid(x, math.sqrt(radius_sq))
+    coord = np.empty(n, dtype=np.int64)
+    for a in range(n_agents):
+        rest = lin[a]
+        for i in range(n - 1, -1, -1):
+            coord[i] = rest % ncell[i]
+            rest //= ncell[i]
+        for off in range(3**n):
+            code = off
+            idx = 0
+            valid = True
+            for i in range(n):
+                c = coord[i] + (code % 3) - 1
+                code //= 3
+                if c < 0 or c >= ncell[i]:
+                    valid = False
+                idx = idx * ncell[i] + c
+            if not valid:
+                continue
+            for t in range(starts[idx], starts[idx + 1]):
+                b = order[t]
+                if b <= a:
+                    continue
+                q = 0.0
+                for i in range(n):
+                    e = x[a, i] - x[b, i]
+                    q += e * e
+                if q < radius_sq:
+                    if count < pa.size:
+                        pa[count] = a
+                        pb[count] = b
+                    count += 1
+                    if first_only:
+                        return count
+    return count
+
+
+@register_jitable
+def _close_pairs(x, radius_sq):
+    """Pairs ``(a, b)``, ``a < b``, with ``|x_a - x_b|^2 < radius_sq`` (:func:`_pair_scan`,
+    twice: count, then fill). Linear in the agents plus the pairs."""
+    none = np.empty(0, dtype=np.int64)
+    if x.shape[0] < 2 or not radius_sq > 0.0:
+        return none, none
+    count = _pair_scan(x, radius_sq, none, none, False)
+    pa = np.empty(count, dtype=np.int64)
+    pb = np.empty(count, dtype=np.int64)
+    _pair_scan(x, radius_sq, pa, pb, False)
+    return pa, pb
+
+
+@register_jitable
+def _blend_chunk(rel, ori, dist, who, consts, k, code, alpha_prod, acc):
+    """Add the first ``k`` listed pairs to eq. 29: bumps (eq. 25) and fields (eq. 23) at once."""
+    alpha = bumps.bump_alpha(code, dist, consts)
+    field = fields.unit_field_components(rel, ori, True)  # as the kernel always normalised
+    n = rel.shape[0]
+    for c in range(k):
+        j = who[c]
+        alpha_prod[j] *= alpha[c]
+        w = 1.0 - alpha[c]
+        for i in range(n):
+            acc[j, i] += w * field[i, c]
+
+
 @register_jitable
 def _blend(x, p, centers, outer_sq, table, agent_outer_sq, inter, code):
     """``V^*`` of eq. 29 for every agent: the pairs within an influence radius, ``(N, n)``.
 
-    The pairs (agent and obstacle, then agent and agent by a sweep along axis 0) are listed
-    first, and the bumps (eq. 25) and unit fields (eq. 23) are evaluated once over the whole
-    list, component-first: per-pair calls would allocate their small arrays pair by pair,
-    which cost more than the arithmetic with a thousand agents. Each agent's product of
-    ``alpha`` and sum of ``(1 - alpha) F`` then run in list order (obstacles, then agents).
+    The pairs (agent and obstacle, then agent and agent from the cell grid) are listed in
+    chunks of :data:`_CHUNK`, and the bumps and unit fields are evaluated once per chunk,
+    component-first: per-pair calls would allocate their small arrays pair by pair, which
+    cost more than the arithmetic with a thousand agents, and one list of every pair would
+    not stay in the cache. Each agent's product of ``alpha`` and sum of ``(1 - alpha) F`` run
+    in list order (obstacles, then agents).
     """
     n_agents, n = x.shape
     mo = centers.shape[0]
     r = np.empty(n)
-    use_agents = inter and n_agents > 1
-    order = np.argsort(x[:, 0], kind="mergesort")
-    reach = np.sqrt(agent_outer_sq)
-    xs = np.empty((n_agents, n))  # positions in sorted order, for a linear scan
-    for s1 in range(n_agents):
-        xs[s1] = x[order[s1]]
-    # pass 1: how many pairs
-    count = 0
-    for j in range(n_agents):
-        for o in range(mo):
-            q = 0.0
-            for i in range(n):
-                e = x[j, i] - centers[o, i]
-                q += e * e
-            if q < outer_sq[o]:
-                count += 1
-    if use_agents:
-        for s1 in range(n_agents):
-            for s2 in range(s1 + 1, n_agents):
-                if xs[s2, 0] - xs[s1, 0] > reach:
-                    break
-                q = 0.0
-                for i in range(n):
-                    e = xs[s1, i] - xs[s2, i]
-                    q += e * e
-                if q < agent_outer_sq:
-                    count += 2
-    # pass 2: the list, component-first
-    rel = np.empty((n, count))
-    ori = np.empty((n, count))
-    dist = np.empty(count)
-    who = np.empty(count, dtype=np.intp)
-    consts = np.empty((table.shape[0], count))
+    if inter and n_agents > 1:
+        pa, pb = _close_pairs(x, agent_outer_sq)
+    else:
+        pa, pb = np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+    rel = np.empty((n, _CHUNK))
+    ori = np.empty((n, _CHUNK))
+    dist = np.empty(_CHUNK)
+    who = np.empty(_CHUNK, dtype=np.intp)
+    consts = np.empty((table.shape[0], _CHUNK))
+    alpha_prod = np.ones(n_agents)
+    acc = np.zeros((n_agents, n))
     c = 0
     for j in range(n_agents):
         for o in range(mo):
@@ -439,41 +561,44 @@ def _blend(x, p, centers, outer_sq, table, agent_outer_sq, inter, code):
                 who[c] = j
                 consts[:, c] = table[:, o]
                 c += 1
-    if use_agents:
-        for s1 in range(n_agents):
-            for s2 in range(s1 + 1, n_agents):
-                if xs[s2, 0] - xs[s1, 0] > reach:
-                    break
-                q = 0.0
-                for i in range(n):
-                    r[i] = xs[s1, i] - xs[s2, i]
-                    q += r[i] * r[i]
-                if q < agent_outer_sq:
-                    j1 = order[s1]
-                    j2 = order[s2]
-                    for i in range(n):
-                        rel[i, c] = r[i]
-                        ori[i, c] = p[j1, i]
-                        rel[i, c + 1] = -r[i]
-                        ori[i, c + 1] = p[j2, i]
-                    dist[c] = np.sqrt(q)
-                    dist[c + 1] = dist[c]
-                    who[c] = j1
-                    who[c + 1] = j2
-                    consts[:, c] = table[:, mo]
-                    consts[:, c + 1] = table[:, mo]
-                    c += 2
-    alpha_prod = np.ones(n_agents)
-    acc = np.zeros((n_agents, n))
-    if count:
-        alpha = bumps.bump_alpha(code, dist, consts)
-        field = fields.unit_field_components(rel, ori, True)  # as the kernel always normalised
-        for c in range(count):
-            j = who[c]
-            alpha_prod[j] *= alpha[c]
-            w = 1.0 - alpha[c]
+                if c == _CHUNK:
+                    _blend_chunk(rel, ori, dist, who, consts, c, code, alpha_prod, acc)
+                    c = 0
+    column = table[:, mo]
+    for k in range(pa.size):
+        j1 = pa[k]
+        j2 = pb[k]
+        q = 0.0
+        for i in range(n):
+            r[i] = x[j1, i] - x[j2, i]
+            q += r[i] * r[i]
+        d = np.sqrt(q)
+        for side in range(2):
+            j = j1 if side == 0 else j2
+            sign = 1.0 if side == 0 else -1.0
             for i in range(n):
-                acc[j, i] += w * field[i, c]
+                rel[i, c] = sign * r[i]
+                ori[i, c] = p[j, i]
+            dist[c] = d
+            who[c] = j
+            consts[:, c] = column
+            c += 1
+            if c == _CHUNK:
+                _blend_chunk(rel, ori, dist, who, consts, c, code, alpha_prod, acc)
+                c = 0
+    if c:
+        # the last, partial chunk: its own contiguous arrays of c entries
+        _blend_chunk(
+            np.ascontiguousarray(rel[:, :c]),
+            np.ascontiguousarray(ori[:, :c]),
+            dist[:c].copy(),
+            who,
+            np.ascontiguousarray(consts[:, :c]),
+            c,
+            code,
+            alpha_prod,
+            acc,
+        )
     direction = np.empty((n_agents, n))
     for j in range(n_agents):
         for i in range(n):
@@ -685,8 +810,8 @@ def pairs_are_apart(x, u, dt, keep):
     -------
     bool
         ``True`` when every pair is at least ``keep + 2 max_j |u_j| dt`` apart, so that no
-        pair is a candidate of the filter. Agents are swept in order of their first
-        coordinate (``O(N log N)``), stopping at the first pair that is closer.
+        pair is a candidate of the filter. A cell grid finds the pairs in linear time,
+        stopping at the first pair that is closer.
     """
     n_agents, ndim = x.shape
     top = 0.0
@@ -701,23 +826,11 @@ def pairs_are_apart(x, u, dt, keep):
 
 @njit(cache=True)
 def _apart(x, bound_sq):
-    """Whether every pair of rows of ``x`` is at least ``sqrt(bound_sq)`` apart (sweep)."""
-    n_agents, ndim = x.shape
-    order = np.argsort(x[:, 0])
-    for a in range(n_agents):
-        ia = order[a]
-        for b in range(a + 1, n_agents):
-            ib = order[b]
-            gap = x[ib, 0] - x[ia, 0]
-            if gap * gap >= bound_sq:
-                break
-            d2 = 0.0
-            for i in range(ndim):
-                d = x[ib, i] - x[ia, i]
-                d2 += d * d
-            if d2 < bound_sq:
-                return False
-    return True
+    """Whether every pair of rows of ``x`` is at least ``sqrt(bound_sq)`` apart (cell grid)."""
+    if x.shape[0] < 2:
+        return True
+    none = np.empty(0, dtype=np.int64)
+    return _pair_scan(x, bound_sq, none, none, True) == 0
 
 
 class CompiledPhi:
