@@ -218,5 +218,6 @@ def test_compiled_grid_memory_is_linear_in_the_agents() -> None:
         # a huge, sparse world: cells as wide as the radius would be 10^10 of them
         x = rng.random((n_points, 2)) * 1e4
         ncell, lin, starts, order = k._grid(x, 0.1)
-        assert starts.size <= 4 * n_points + 2 and lin.size == order.size == n_points
+        assert starts.size == int(np.prod(ncell)) + 1 <= 4 * n_points + 2
+        assert lin.size == order.size == n_points
         assert sorted(order.tolist()) == list(range(n_points))

@@ -529,10 +529,12 @@ def plot_metric(result: Result, ax: Any = None, *, pyplot: bool = True) -> Metri
     cover = _coverage_curve(ax, result)
     handles, names = ax.get_legend_handles_labels()
     if cover is not None:
-        # one legend for both axes, on the twin axes drawn last so that no curve hides it
+        # one legend for both axes, below them (the curves fill the axes from corner to corner)
         handles.append(cover)
         names.append(cover.get_label())
-        legend = cover.axes.legend(handles, names, fontsize=8)
+        legend = cover.axes.legend(
+            handles, names, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncols=3
+        )
     else:
         legend = ax.legend(handles, names, fontsize=8)
     return MetricArtists(
