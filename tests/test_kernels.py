@@ -221,3 +221,33 @@ def test_compiled_grid_memory_is_linear_in_the_agents() -> None:
         assert starts.size == int(np.prod(ncell)) + 1 <= 4 * n_points + 2
         assert lin.size == order.size == n_points
         assert sorted(order.tolist()) == list(range(n_points))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(2, 400),
+    st.sampled_from([2, 3]),
+    st.floats(0.2, 3.0),
+    st.floats(0.0, 20.0),
+    st.integers(0, 2**16),
+)
+def test_compiled_pair_filter_is_the_numpy_one_bit_for_bit(
+    n_points: int, ndim: int, spread: float, speed: float, seed: int
+) -> None:
+    k = pytest.importorskip("ergocover.control._numba")
+    from ergocover.control.safety.team import first_order_team_filter
+
+    rng = np.random.default_rng(seed)
+    keep, dt = 0.02, 0.001
+    # starts keep-out apart: a jittered lattice, `spread` times the keep-out wide per cell
+    side = int(np.ceil(n_points ** (1 / ndim)))
+    grid = np.stack(np.meshgrid(*[np.arange(side)] * ndim), -1).reshape(-1, ndim)[:n_points]
+    x = grid * keep * (1.0 + spread) + rng.random((n_points, ndim)) * keep * spread * 0.5
+    u = rng.standard_normal((n_points, ndim)) * speed
+    u[rng.random(n_points) < 0.1] = 0.0  # some agents stand still
+    a = first_order_team_filter(x, u, dt, keep, x.max(axis=0) + 1.0)
+    b = k.first_order_team_filter(x, u, dt, keep)
+    np.testing.assert_array_equal(b.controls, a.controls)
+    np.testing.assert_array_equal(b.acted, a.acted)
+    np.testing.assert_array_equal(b.held, a.held)
+    assert b.conflicts == a.conflicts

@@ -42,7 +42,7 @@ from numpy.typing import NDArray
 
 from ergocover.control import avoidance
 from ergocover.control.avoidance import AvoidanceOptions
-from ergocover.control.safety import static
+from ergocover.control.safety import static, team
 from ergocover.core import _linalg, _tolerances, metric
 from ergocover.core.basis import FourierBasis
 from ergocover.geometry import bumps, fields
@@ -186,6 +186,16 @@ def _select(cond, a, b):
 
         return select_a
 
+    if cond.ndim == 1:
+
+        def select_flat(cond, a, b):
+            out = np.empty(cond.shape[0])
+            for k in range(cond.shape[0]):
+                out[k] = _entry(a, k) if cond[k] else _entry(b, k)
+            return out
+
+        return select_flat
+
     def select_arrays(cond, a, b):
         out = np.empty(cond.shape)
         for idx in np.ndindex(cond.shape):
@@ -226,6 +236,7 @@ def _pick(a, index):
 # Python and compiles them where compiled code calls them).
 PRIMITIVES = (
     _linalg.dot_first,
+    team.contact_fraction,
     _linalg.unit_clip,
     bumps.exp_step,
     bumps.bump_alpha,
@@ -1254,3 +1265,135 @@ def _block_entry(token: int):
 
 
 _block = _block_entry(_sources_hash())
+
+
+# ---------------------------------------------------------------- the compiled pair filter
+
+
+def _team_entry(token: int):
+    """The compiled first-order pair filter; ``token`` keys the cache (:func:`_entry_points`)."""
+
+    def team_filter(x, u, dt, keepout, inflate, rounds, scale):
+        """:func:`~ergocover.control.safety.team.first_order_team_filter` without parked or
+        locked agents, compiled: the same candidate pairs (the kernel's cell grid, then the
+        filter's exact test), the same contact fractions (the shared primitive) and rounds, so
+        the same bits. ``scale`` (``(N,)``) receives the factors; returns the conflicts."""
+        n_agents, n = x.shape
+        scale[:] = 1.0
+        if token < 0 or keepout <= 0.0 or n_agents < 2:
+            return 0
+        keep = keepout * inflate
+        steps = u * dt
+        reach = np.empty(n_agents)
+        top = 0.0
+        for j in range(n_agents):
+            q = 0.0
+            for i in range(n):
+                q += steps[j, i] * steps[j, i]
+            reach[j] = math.sqrt(q)
+            top = max(top, reach[j])
+        radius = keep + 2.0 * top
+        pa, pb = _close_pairs(x, radius * radius * (1.0 + 1e-12))
+        # the filter's own test on each pair, as team._candidate_pairs makes it
+        keep_pair = np.zeros(pa.size, dtype=np.bool_)
+        kept = 0
+        for k in range(pa.size):
+            a = pa[k]
+            b = pb[k]
+            q = 0.0
+            for i in range(n):
+                e = x[a, i] - x[b, i]
+                q += e * e
+            bound = keep + reach[a] + reach[b]
+            if q < bound * bound:
+                keep_pair[k] = True
+                kept += 1
+        if kept == 0:
+            return 0
+        a_idx = np.empty(kept, dtype=np.int64)
+        b_idx = np.empty(kept, dtype=np.int64)
+        c = 0
+        for k in range(pa.size):
+            if keep_pair[k]:
+                a_idx[c] = pa[k]
+                b_idx[c] = pb[k]
+                c += 1
+        r = np.empty((kept, n))
+        w = np.empty((kept, n))
+        for k in range(kept):
+            for i in range(n):
+                r[k, i] = x[a_idx[k], i] - x[b_idx[k], i]
+        factor = np.empty(n_agents)
+        conflicts = 0
+        for round_ in range(rounds + n_agents + 1):
+            for k in range(kept):
+                a = a_idx[k]
+                b = b_idx[k]
+                for i in range(n):
+                    w[k, i] = scale[a] * steps[a, i] - scale[b] * steps[b, i]
+            gamma = team.contact_fraction(r, w, keep)
+            conflicts = 0
+            for k in range(kept):
+                if gamma[k] < 1.0:
+                    conflicts += 1
+            if conflicts == 0:
+                break
+            if round_ < rounds:
+                # reciprocal: both members of a violated pair scale by its contact fraction
+                factor[:] = 1.0
+                for k in range(kept):
+                    g = gamma[k]
+                    if g < 1.0:
+                        factor[a_idx[k]] = min(factor[a_idx[k]], g)
+                        factor[b_idx[k]] = min(factor[b_idx[k]], g)
+                for j in range(n_agents):
+                    scale[j] *= factor[j]
+            else:
+                # slow convergence (chains of agents): hold whoever is still in a violated pair
+                for k in range(kept):
+                    if gamma[k] < 1.0:
+                        scale[a_idx[k]] = 0.0
+                        scale[b_idx[k]] = 0.0
+        return conflicts
+
+    return numba.njit(cache=True)(team_filter)
+
+
+_team_filter = _team_entry(_sources_hash())
+
+
+def first_order_team_filter(x: FloatArray, u: FloatArray, dt: float, keepout: float) -> Any:
+    """:func:`~ergocover.control.safety.team.first_order_team_filter` for a team without parked
+    or locked agents, compiled (the same result, bit for bit).
+
+    Parameters
+    ----------
+    x, u
+        Positions and obstacle-safe velocities ``(N, n)``.
+    dt
+        Step length.
+    keepout
+        Keep-out distance ``D``.
+
+    Returns
+    -------
+    TeamFilterResult
+        As the numpy filter returns it.
+    """
+    scale = np.ones(x.shape[0])
+    conflicts = int(
+        _team_filter(
+            np.ascontiguousarray(x, dtype=np.float64),
+            np.ascontiguousarray(u, dtype=np.float64),
+            float(dt),
+            float(keepout),
+            float(_tolerances.PAIR_INFLATE),
+            int(team._ROUNDS),
+            scale,
+        )
+    )
+    none = np.zeros(x.shape[0], dtype=bool)
+    acted = scale < 1.0
+    if not acted.any():
+        return team.TeamFilterResult(u, none, none, conflicts)
+    return team.TeamFilterResult(u * scale[:, None], acted, scale == 0.0, conflicts)

@@ -704,6 +704,15 @@ class FirstOrderController:
         changed = np.any(res.controls != u, axis=1)
         return TeamFilterResult(res.controls, changed, res.held & changed, res.conflicts)
 
+    def _pair_filter(
+        self, x: FloatArray, u: FloatArray, keep: float, parked: FloatArray | None
+    ) -> TeamFilterResult:
+        """:func:`~ergocover.control.safety.team.first_order_team_filter`, compiled with the
+        compiled kernel when no agent is parked (the same result, bit for bit)."""
+        if self.kernel == "numba" and (parked is None or not parked.size):
+            return _import_numba_kernel().first_order_team_filter(x, u, self.dt, keep)
+        return first_order_team_filter(x, u, self.dt, keep, self.basis.domain.upper, parked)
+
     def _team_filter(
         self,
         x: FloatArray,
@@ -726,7 +735,7 @@ class FirstOrderController:
         assert opts is not None
         keep = opts.agent_radius + opts.agent_margin
         upper = self.basis.domain.upper
-        res = first_order_team_filter(x, u, self.dt, keep, upper, parked)
+        res = self._pair_filter(x, u, keep, parked)
         if c_next is not None and res.acted.any() and geo.keepout.size:
             res = self._team_among_moving(x, u, res, parked, centers, c_next, geo)
         if world is not None and res.held.any():
@@ -740,7 +749,7 @@ class FirstOrderController:
             away = self._shape_filter(x[idx], away, centers, geo.keepout, c_next, world)
             trial = res.controls.copy()
             trial[idx] = away
-            again = first_order_team_filter(x, trial, self.dt, keep, upper, parked)
+            again = self._pair_filter(x, trial, keep, parked)
             freed = res.held & ~again.held
             if freed.any():
                 self.stats.evasions += int(freed.sum())

@@ -40,7 +40,7 @@ from numpy.typing import NDArray
 from ergocover.control.avoidance import agent_pairs
 from ergocover.control.safety.braking import brake_velocity, braking_distance
 from ergocover.control.safety.static import clip_to_bound
-from ergocover.core._linalg import dot_last
+from ergocover.core._linalg import dot_last, select
 from ergocover.core._tolerances import PAIR_INFLATE
 
 FloatArray = NDArray[np.float64]
@@ -103,13 +103,15 @@ def contact_fraction(r: FloatArray, w: FloatArray, keep: float) -> FloatArray:
     c = rr - keep * keep
     disc = rw * rw - ww * c
     approaching = rw < 0.0
-    # first root of |w|^2 tau^2 + 2 (r.w) tau + c = 0, when the segment approaches the ball
+    # first root of |w|^2 tau^2 + 2 (r.w) tau + c = 0, when the segment approaches the ball:
+    # (-rw - root)/ww in the stable form c/(-rw + root); an approaching pair has -rw + root > 0
     root = np.sqrt(np.maximum(disc, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        tau = np.where(ww > 0.0, c / (-rw + root), np.inf)  # = (-rw - root)/ww, stable form
+    den = -rw + root
+    some = (ww > 0.0) & (den > 0.0)
+    tau = select(some, c / select(some, den, 1.0), np.inf)
     hits = approaching & (disc > 0.0) & (tau < 1.0)
-    gamma = np.where(hits, np.clip(tau, 0.0, 1.0), 1.0)
-    return np.where(approaching & (c <= 0.0), 0.0, gamma)
+    gamma = select(hits, np.minimum(np.maximum(tau, 0.0), 1.0), 1.0)
+    return np.asarray(select(approaching & (c <= 0.0), 0.0, gamma))
 
 
 def segment_distance(r: FloatArray, w: FloatArray) -> FloatArray:
