@@ -171,6 +171,14 @@ CASES: list[tuple[str, Any, str]] = [
         "obstacles[0] and obstacles[1] (at least one moving) bring their keep-out balls",
     ),
     (
+        "moving obstacle that would pin agents against a wall",
+        patched(
+            obstacles__0__center=[0.5, 0.11],
+            obstacles__0__motion={"kind": "sinusoid", "amplitude": [0.2, 0.0], "period": [1, 1]},
+        ),
+        "an agent's step 0.005 from the walls",
+    ),
+    (
         "obstacle leaves domain",
         patched(
             obstacles__0__motion={"kind": "sinusoid", "amplitude": [0.6, 0.0], "period": [1.0, 1.0]}

@@ -256,3 +256,25 @@ def test_agents_pushed_apart_among_shapes_stay_clear_of_them() -> None:
         d, _ = shapes.distance_normal(x)
         assert (d - shapes.margins[None]).min() >= -1e-9
     assert np.linalg.norm(x[0] - x[1]) >= 0.02
+
+
+def test_second_order_steering_out_of_a_margin_at_a_wall_stays_in_the_box() -> None:
+    # the obstacle's outward normal at the agent points into the wall below: heading along
+    # it at the speed cap would leave the box; the agent drops that part, or brakes
+    from ergocover.control.safety.braking import segment_safe
+
+    near_wall = ObstacleSet.from_obstacles([CircularObstacle((0.5, 0.13), 0.1, 0.01, 0.05)], ndim=2)
+    ctrl = SecondOrderController(BASIS, MU, 100.0, 2.5, 30.0, 0.005, near_wall, on_unsafe="raise")
+    x = np.array([[0.5, 0.025], [0.9, 0.9]])
+    v = np.array([[0.3, -0.2], [0.0, 0.0]])
+    for _ in range(30):
+        u = ctrl.step(positions=x, velocities=v)
+        assert np.all(np.linalg.norm(u, axis=1) <= 100.0)
+        x, v = x + v * 0.005, v + u * 0.005
+        assert np.all((x >= 0.0) & (x <= 1.0)), x
+        assert np.all(np.linalg.norm(v, axis=1) <= float(ctrl.scaling.v_max) * (1 + 1e-9))
+        none = np.zeros((0, 2))
+        assert segment_safe(x + v * 0.005, v, 100.0, 0.005, BASIS.domain, none, np.zeros(0)).all()
+    assert ctrl.stats.margin_exits > 0
+    gap = np.linalg.norm(x[0] - near_wall.centers[0]) - near_wall.keepout[0]
+    assert gap > -0.01  # it is leaving the margin, along the obstacle

@@ -585,20 +585,21 @@ def test_known_case_a_slide_towards_a_partner_outside_the_proposals_reach() -> N
 def test_known_case_steering_out_of_a_margin_keeps_the_speed_cap() -> None:
     # found by the deep run: two agents beside an obstacle moving at 0.5 escaped at full force
     # (f_max dt = 2) and were then steered out of the margin at full force again, reaching 4
-    # above the cap 2.8; the next step's guard refused the state
+    # above the cap 2.8; the next step's guard refused the state (moved 0.01 off the wall
+    # since, as moving obstacles now keep an agent's step from the walls)
     data = {
         "domain": {"lengths": [1.0, 1.0]},
         "basis": {"modes": 8},
         "target": {"resolution": 16, "mask_obstacles": False},
         "agents": {
-            "positions": [[0.145, 0.25], [0.135, 0.26]],
+            "positions": [[0.155, 0.25], [0.145, 0.26]],
             "dynamics": "second-order",
             "f_max": 200.0,
         },
         "obstacles": [
             {"center": [0.0, 0.0], "radius": 0.0625, "margin": 0.005, "band": 0.0625},
             {
-                "center": [0.09375, 0.203125],
+                "center": [0.10375, 0.203125],
                 "radius": 0.0625,
                 "margin": 0.005,
                 "band": 0.03125,

@@ -667,20 +667,50 @@ class SecondOrderController:
             "s_star": [float(v) for v in self.scaling.s_star],
         }
 
-    def _steer_force(self, v: FloatArray, directions: FloatArray) -> FloatArray:
+    def _steer_force(self, x: FloatArray, v: FloatArray, directions: FloatArray) -> FloatArray:
         """The force that takes ``v`` towards ``v_max`` along ``directions``, within both bounds.
 
         Out of a margin an agent heads for the velocity ``v_max`` along the outward normal, as
         fast as ``f_max`` allows. The straight way from ``v`` to that target stays in the ball
         ``|v| <= v_max`` (both ends lie in it), so the next speed never exceeds the cap; full
         force along the normal would (hypothesis found agents escaping a moving obstacle at
-        full force twice in a row, at 4 with a cap of 2.8).
+        full force twice in a row, at 4 with a cap of 2.8). Near a wall the normal can point
+        into it: an agent whose braking segment would then leave the box drops the parts of
+        the direction towards the walls, and brakes if that is not enough either.
         """
         cap = float(self.scaling.v_max)
+        bound = self.f_max * (1.0 - 1e-12)
         if not np.isfinite(cap):
-            return np.asarray(self.f_max * (1.0 - 1e-12) * directions)
-        target = cap * (1.0 - 1e-9) * directions
-        return clip_to_bound((target - v) / self.dt, self.f_max * (1.0 - 1e-12))
+            return np.asarray(bound * directions)
+        dt = self.dt
+        domain = self.basis.domain
+        none = np.zeros((0, x.shape[1]))
+
+        def towards(d: FloatArray) -> FloatArray:
+            return clip_to_bound((cap * (1.0 - 1e-9) * d - v) / dt, bound)
+
+        u = towards(directions)
+        start = x + v * dt
+        ok = segment_safe(start, v + u * dt, self.f_max, dt, domain, none, np.zeros(0))
+        if not ok.all():
+            bad = ~ok
+            d = directions[bad].copy()
+            upper = domain.upper
+            # the parts towards a wall the agent is heading for (or at) go
+            d = np.where(
+                ((start[bad] <= 0.5 * upper) & (d < 0)) | ((start[bad] > 0.5 * upper) & (d > 0)),
+                0.0,
+                d,
+            )
+            norm = np.sqrt(np.einsum("ni,ni->n", d, d))
+            d = d / np.where(norm > 0, norm, 1.0)[:, None]
+            u_bad = towards(d)
+            brake = clip_to_bound((brake_velocity(v[bad], self.f_max, dt) - v[bad]) / dt, bound)
+            still = (norm == 0) | ~segment_safe(
+                start[bad], v[bad] + u_bad * dt, self.f_max, dt, domain, none, np.zeros(0)
+            )
+            u[bad] = np.where(still[:, None], brake, u_bad)
+        return u
 
     def set_escaping(self, mask: NDArray[np.bool_] | None) -> None:
         """No escape mode: force-bounded agents keep the braking invariant instead (no-op).
@@ -846,12 +876,14 @@ class SecondOrderController:
             )
         if shape_guard is not None:
             st = shape_guard.steer
-            u[st] = self._steer_force(v[st], shape_guard.directions[st])
+            u[st] = self._steer_force(x[st], v[st], shape_guard.directions[st])
             self.stats.margin_exits += int(shape_guard.in_margin.sum())
             self.stats.recoveries += int(shape_guard.recovered.sum())
         if guard is not None:
             # out of a margin (or recovered) along the outward normal
-            u[guard.steer] = self._steer_force(v[guard.steer], guard.directions[guard.steer])
+            u[guard.steer] = self._steer_force(
+                x[guard.steer], v[guard.steer], guard.directions[guard.steer]
+            )
             self.stats.margin_exits += int(guard.in_margin.sum())
             self.stats.recoveries += int(guard.recovered.sum())
         if too_fast.any():

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from ergocover.control.avoidance import AvoidanceOptions
 from ergocover.control.dynamics import DoubleIntegrator, SingleIntegrator, check_pair
 from ergocover.control.first_order import FirstOrderController
-from ergocover.control.safety.braking import braking_distance, max_safe_speed, segment_safe
+from ergocover.control.safety.braking import braking_distance, segment_safe
 from ergocover.control.safety.shapes import braking_clear
 from ergocover.control.second_order import SecondOrderController
 from ergocover.core._tolerances import PAIR_INFLATE
@@ -42,6 +42,7 @@ from ergocover.geometry.motion import (
 )
 from ergocover.geometry.obstacles import CircularObstacle, ObstacleSet
 from ergocover.geometry.shapes import ShapeSet
+from ergocover.io.checks import agent_step, wall_gap
 from ergocover.io.density_files import read_density_file
 from ergocover.io.loading import dump_scenario
 from ergocover.io.schema import (
@@ -157,8 +158,8 @@ def build_motion(s: Scenario, domain: Domain, which: list[int] | None = None) ->
         o = s.obstacles[i]
         c = np.asarray(o.ref_center, dtype=float)
         m = o.motion
-        # moving obstacles keep their keep-out ball inside the domain
-        lo = np.full(domain.ndim, o.extent + o.margin)
+        # moving obstacles keep their keep-out ball an agent's step inside the domain
+        lo = np.full(domain.ndim, o.extent + o.margin + wall_gap(s))
         hi = upper - lo
         if isinstance(m, ConstantVelocitySpec):
             models.append(ConstantVelocity(c, np.asarray(m.velocity, float), hi, lo))
@@ -185,31 +186,6 @@ def build_motion(s: Scenario, domain: Domain, which: list[int] | None = None) ->
             random_walks_apart(models, keep, agent_step(s) * PAIR_INFLATE), domain.ndim
         )
     return ObstacleMotion(tuple(models), domain.ndim)
-
-
-def agent_step(s: Scenario) -> float:
-    """How far an agent can move in one step: ``u_max dt``, or the speed cap times ``dt``.
-
-    Parameters
-    ----------
-    s
-        The scenario.
-
-    Returns
-    -------
-    float
-        The distance; for second-order agents the cap is ``agents.v_max`` or the fastest speed
-        from which they can brake within the smallest ``margin + band``.
-    """
-    dt = s.simulation.dt
-    if s.agents.dynamics == "first-order":
-        return float(s.agents.u_max * dt)
-    if s.agents.v_max:
-        return float(s.agents.v_max * dt)
-    room = min((o.margin + o.band for o in s.obstacles), default=np.inf)
-    if not np.isfinite(room):
-        return 0.0
-    return float(max_safe_speed(room, s.agents.f_max, dt) * dt)
 
 
 def resolve_events(

@@ -331,8 +331,53 @@ def obstacle_speed_bound(o: ObstacleSpec) -> float:
     return 0.0
 
 
+def agent_step(s: Scenario) -> float:
+    """How far an agent can move in one step: ``u_max dt``, or the speed cap times ``dt``.
+
+    Parameters
+    ----------
+    s
+        The scenario.
+
+    Returns
+    -------
+    float
+        The distance; for second-order agents the cap is ``agents.v_max`` or the fastest speed
+        from which they can brake within the smallest ``margin + band``.
+    """
+    dt = s.simulation.dt
+    if s.agents.dynamics == "first-order":
+        return float(s.agents.u_max * dt)
+    if s.agents.v_max:
+        return float(s.agents.v_max * dt)
+    room = min((o.margin + o.band for o in s.obstacles), default=np.inf)
+    if not np.isfinite(room):
+        return 0.0
+    return float(max_safe_speed(room, s.agents.f_max, dt) * dt)
+
+
+def wall_gap(s: Scenario) -> float:
+    """How far a moving obstacle's keep-out ball stays from the walls: an agent's step.
+
+    With avoidance on, an agent between the ball and a wall must fit (:func:`agent_step`);
+    otherwise 0.
+
+    Parameters
+    ----------
+    s
+        The scenario.
+
+    Returns
+    -------
+    float
+        The gap.
+    """
+    return agent_step(s) if s.avoidance.enabled else 0.0
+
+
 def _motion_problems(s: Scenario, lengths: FloatArray) -> list[str]:
-    """Moving obstacles keep their keep-out ball in the domain and are slow enough to escape."""
+    """Moving obstacles keep their keep-out ball in the domain, an agent's step from the walls
+    (:func:`wall_gap`), and are slow enough to escape."""
     n = len(lengths)
     out: list[str] = []
     for i, o in enumerate(s.obstacles):
@@ -350,10 +395,13 @@ def _motion_problems(s: Scenario, lengths: FloatArray) -> list[str]:
             continue
         if isinstance(m, StaticMotionSpec):
             continue
-        # a moving obstacle keeps its keep-out ball (radius + margin) inside the domain, so it
-        # never pins an agent against a wall; a shape's ball holds the whole shape
-        keep = o.extent + o.margin
-        box = f"[{keep:g}, L - {keep:g}] (its keep-out ball must stay in the domain)"
+        # a moving obstacle keeps its keep-out ball (radius + margin) an agent's step inside
+        # the domain, so it never pins an agent against a wall; a shape's ball holds the shape
+        gap = wall_gap(s)
+        keep = o.extent + o.margin + gap
+        box = f"[{keep:g}, L - {keep:g}] (its keep-out ball must stay in the domain" + (
+            f", an agent's step {gap:g} from the walls)" if gap else ")"
+        )
         if np.any(2 * keep >= lengths):
             out.append(f"{where}: a moving obstacle of keep-out radius {keep:g} cannot fit")
             continue
