@@ -31,7 +31,7 @@ def test_sweep_report_view_round_trip(tmp_path: Path) -> None:
     assert len((tmp_path / "s" / "runs.csv").read_text().splitlines()) == 11
     assert len(list((tmp_path / "s" / "runs").iterdir())) == 10
     r = run_cli("sweep", "tiny", "--out", "s", "--workers", "0", cwd=tmp_path)
-    assert r.returncode == 0 and "skipped 10" in r.stderr
+    assert r.returncode == 0 and "all 10 runs are already in the table (skipped)" in r.stderr
     r = run_cli("report", "s", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     html = (tmp_path / "s" / "report.html").read_text()
@@ -138,3 +138,19 @@ def test_help_shows_the_defaults(command: str, tmp_path: Path) -> None:
     text = " ".join(r.stdout.split())
     assert "[default:" in text
     assert " ." not in text.replace("..", "")
+
+
+def test_a_sweep_folder_holds_one_sweep(tmp_path: Path) -> None:
+    (tmp_path / "other.yaml").write_text(
+        "base: paper-fig3\nset: {simulation.duration: 0.02}\naxes: {agents.u_max: [4.0, 5.0]}\n"
+    )
+    r = run_cli("sweep", "tiny", "--out", "s", "--workers", "0", "-q", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    r = run_cli("sweep", "other.yaml", "--out", "s", "--workers", "0", "-q", cwd=tmp_path)
+    assert r.returncode == 2
+    assert "holds 10 run(s) that are not points of this sweep (from the sweep 'tiny')" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert len((tmp_path / "s" / "runs.csv").read_text().splitlines()) == 11  # untouched
+    # a file without a name is named after itself: its own default folder
+    r = run_cli("sweep", "other.yaml", "--dry-run", cwd=tmp_path)
+    assert "other: 2 points, valid; would write out/sweeps/other" in r.stdout

@@ -39,6 +39,13 @@ class _SweepProgress:
             return
         finished = p.done + p.failed
         total = max(p.total, 1)
+        if p.total == 0:
+            # a finished sweep run again: nothing to run, nothing to estimate
+            if self.last_line != -2:
+                sys.stderr.write(f"all {p.skipped} runs are already in the table (skipped)\n")
+                sys.stderr.flush()
+                self.last_line = -2
+            return
         text = (
             f"{finished}/{p.total} runs  failed {p.failed}  skipped {p.skipped}  "
             f"elapsed {self._eta(p.elapsed)}  ETA {self._eta(p.eta)}"

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
+import yaml
 
 from ergocover.core.errors import ConfigurationError, ErgocoverError, OutputError
 from ergocover.io.build import build_problem
@@ -358,6 +359,16 @@ def _client(workers: int, scheduler: str | None, timeout: float = 30.0) -> tuple
     return dist.Client(cluster), cluster
 
 
+def _stored_name(out: Path) -> str:
+    """`` (from the sweep 'NAME')`` of the folder's ``sweep.yaml``, or nothing."""
+    try:
+        data = yaml.safe_load((out / SWEEP_FILE).read_text())
+    except (OSError, yaml.YAMLError, UnicodeDecodeError):
+        return ""
+    name = data.get("name") if isinstance(data, dict) else None
+    return f" (from the sweep {name!r})" if isinstance(name, str) else ""
+
+
 def run_sweep(
     points: Sequence[RunSpec],
     out: Path,
@@ -404,7 +415,7 @@ def run_sweep(
     Raises
     ------
     OutputError
-        If the folder cannot be created.
+        If the folder cannot be created, or holds runs of another sweep.
     ConfigurationError
         If two points have the same run id.
     """
@@ -413,6 +424,17 @@ def run_sweep(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise OutputError(f"{out}: cannot create the sweep folder ({err})") from None
+    table = _Table(out)
+    ids = {p.run_id for p in points}
+    if len(ids) != len(points):
+        raise ConfigurationError("the sweep has duplicate points (two runs with the same id)")
+    foreign = [rid for rid in table.rows if rid not in ids]
+    if foreign:
+        # resuming (or extending) a sweep is fine; pooling two sweeps' runs in one table is not
+        raise OutputError(
+            f"{out}: holds {len(foreign)} run(s) that are not points of this sweep"
+            f"{_stored_name(out)}; use another --out, or delete the folder to start over"
+        )
     if spec is not None:
         text = dump_sweep(spec).encode()
 
@@ -420,10 +442,6 @@ def run_sweep(
             fh.write(text)
 
         atomic_write(out / SWEEP_FILE, write_spec)
-    table = _Table(out)
-    ids = {p.run_id for p in points}
-    if len(ids) != len(points):
-        raise ConfigurationError("the sweep has duplicate points (two runs with the same id)")
     todo = [
         p
         for p in points

@@ -262,6 +262,10 @@ def load_sweep(name_or_path: str | Path) -> tuple[SweepSpec, Path | None]:
     ------
     SweepError
         If it is neither a built-in nor an existing file, or invalid.
+
+    Notes
+    -----
+    A file without a ``name`` is named after the file (``a.yaml``: ``a``).
     """
     text = str(name_or_path)
     if text in builtin_sweep_names():
@@ -273,7 +277,11 @@ def load_sweep(name_or_path: str | Path) -> tuple[SweepSpec, Path | None]:
             f"{path}: no such file, and not a built-in sweep "
             f"(built-ins: {', '.join(builtin_sweep_names())})"
         )
-    return sweep_from_dict(read_yaml(path), str(path)), path.parent
+    data = read_yaml(path)
+    if isinstance(data, dict) and "name" not in data:
+        # named after its file, as scenario files are: the default folder and titles say which
+        data = {**data, "name": path.stem}
+    return sweep_from_dict(data, str(path)), path.parent
 
 
 # ---------------------------------------------------------------------------- axes
