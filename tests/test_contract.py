@@ -168,3 +168,32 @@ def test_package_root_is_lazy() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "True", "True"]
+
+
+@pytest.mark.parametrize("method", ["ergodic", "second-order", "hedac", "lawnmower", "random-walk"])
+def test_a_step_with_a_row_missing_is_refused_until_the_team_changes(method: str) -> None:
+    from ergocover.api import prepare
+    from ergocover.io.methods import with_method
+
+    name = "paper-fig7" if method == "second-order" else "paper-fig3"
+    p = prepare(name, ["simulation.duration=0.01"])
+    problem = p if method in ("ergodic", "second-order") else with_method(p, method, {}, 0.05, 0)
+    ctrl = problem.controller
+    x = problem.initial_positions
+
+    def extra(y: np.ndarray) -> dict[str, np.ndarray]:
+        return {} if ctrl.order == 1 else {"velocities": np.zeros_like(y)}
+
+    ctrl.step(positions=x, **extra(x))
+    with pytest.raises(ValueError, match="positions has 3 rows, but the team has 4 agents"):
+        ctrl.step(positions=x[1:], **extra(x[1:]))
+    ctrl.remove_agents([0])
+    assert ctrl.step(positions=x[1:], **extra(x[1:])).shape == (3, 2)
+    saved = ctrl.state()
+    ctrl.add_agents(1)
+    assert ctrl.step(positions=x, **extra(x)).shape == (4, 2)
+    ctrl.load_state(saved)  # back to three agents
+    with pytest.raises(ValueError, match="the team has 3 agents"):
+        ctrl.step(positions=x, **extra(x))
+    ctrl.reset()  # a fresh start takes any team
+    assert ctrl.step(positions=x[:2], **extra(x[:2])).shape == (2, 2)

@@ -195,6 +195,82 @@ class ControllerStats:
                 setattr(self, f.name, type(getattr(self, f.name))(np.asarray(state[key]).item()))
 
 
+class TeamSize:
+    """The number of agents a controller expects: set by its first step, changed only by
+    ``add_agents`` and ``remove_agents``.
+
+    A step with another number of rows raises: a dropped or repeated measurement row would
+    otherwise be taken for a smaller or larger team, silently.
+    """
+
+    def __init__(self) -> None:
+        self.n: int | None = None
+
+    def check(self, rows: int) -> None:
+        """Accept a step with ``rows`` agents, or raise ``ValueError``.
+
+        Parameters
+        ----------
+        rows
+            The number of positions of the step.
+        """
+        if self.n is None:
+            self.n = int(rows)
+        elif rows != self.n:
+            raise ValueError(
+                f"positions has {rows} rows, but the team has {self.n} agents; call "
+                "add_agents(count) or remove_agents(indices) when agents join or leave "
+                "(a dropped or repeated measurement row?)"
+            )
+
+    def add(self, count: int) -> None:
+        """``count`` agents joined.
+
+        Parameters
+        ----------
+        count
+            How many.
+        """
+        if self.n is not None:
+            self.n += int(count)
+
+    def remove(self, indices: ArrayLike) -> None:
+        """The agents at ``indices`` left.
+
+        Parameters
+        ----------
+        indices
+            Their positions in the team's arrays.
+        """
+        if self.n is not None:
+            self.n -= int(np.unique(np.asarray(indices, dtype=int)).size)
+
+    def reset(self) -> None:
+        """Forget the size (the next step sets it)."""
+        self.n = None
+
+    def state(self) -> State:
+        """The size for a controller's :meth:`~Controller.state`.
+
+        Returns
+        -------
+        dict
+            ``{"team_size": n}`` once known, else empty.
+        """
+        return {} if self.n is None else {"team_size": np.array(self.n)}
+
+    def load(self, state: State) -> None:
+        """Restore :meth:`state` (a state without it: not known yet).
+
+        Parameters
+        ----------
+        state
+            A controller's state.
+        """
+        value = state.get("team_size")
+        self.n = None if value is None else int(value)
+
+
 def metric_state(metric: ErgodicMetric) -> State:
     """The running sums of a metric, for a checkpoint.
 
@@ -432,7 +508,9 @@ def check_controller(
     * :meth:`~Controller.state` then :meth:`~Controller.load_state` on a fresh copy continues
       exactly as the original (checkpoint round trip);
     * after :meth:`~Controller.remove_agents` and :meth:`~Controller.add_agents` the controls
-      have the new team's shape and stay bounded.
+      have the new team's shape and stay bounded;
+    * a step with another number of agents, without either, raises ``ValueError``
+      (:class:`TeamSize`): a dropped measurement row is not a smaller team.
 
     Parameters
     ----------
@@ -561,6 +639,19 @@ def check_controller(
         vj = np.concatenate([ve, np.zeros((1, ndim))])
         us_j, _, _ = _rollout(e, xj, vj, 2)
         check_controls("after add_agents(1)", us_j, x0.shape[0])
+        # a row more or less without add_agents/remove_agents: a measurement error, refused
+        if x0.shape[0] > 1:
+            f = copy.deepcopy(ctrl)
+            _rollout(f, x0, v0, 1)
+            try:
+                _rollout(f, x0[1:], v0[1:], 1)
+            except ValueError:
+                pass
+            else:
+                problems.append(
+                    "a step with one agent fewer, without remove_agents, was accepted; it "
+                    "must raise ValueError (contract.TeamSize)"
+                )
 
     for tag, check in (
         ("rollout and determinism", rollouts),

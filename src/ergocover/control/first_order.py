@@ -31,6 +31,7 @@ from ergocover.control.contract import (
     ControllerStats,
     Observation,
     State,
+    TeamSize,
     load_metric_state,
     metric_state,
 )
@@ -228,6 +229,7 @@ class FirstOrderController:
     _compiled: object = field(default=None, init=False, repr=False, compare=False)
     _phi_numba: Any = field(default=None, init=False, repr=False, compare=False)
     _lam: FloatArray = field(init=False, repr=False, compare=False)
+    _team: TeamSize = field(default_factory=TeamSize, init=False, repr=False, compare=False)
     _parked_cache: tuple[bytes, ObstacleSet] | None = field(
         default=None, init=False, repr=False, compare=False
     )
@@ -309,6 +311,7 @@ class FirstOrderController:
         self.metric.reset()
         self.stats = FirstOrderStats()
         self.escaping = None
+        self._team.reset()
 
     def gradient_B(self, positions: FloatArray) -> FloatArray:
         """``B_j`` of eq. 16 for the current ``S_k`` (no state change).
@@ -362,6 +365,7 @@ class FirstOrderController:
                 "positions contain NaN or inf: no control is safe for an agent "
                 "whose position is unknown; check the measurements"
             )
+        self._team.check(x.shape[0])
         obstacle_centers = ob.obstacle_centers
         next_centers = ob.next_obstacle_centers
         obs = self.obstacles
@@ -838,6 +842,7 @@ class FirstOrderController:
         out.update(self.stats.as_state())
         if self.escaping is not None:
             out["escaping"] = self.escaping.copy()
+        out.update(self._team.state())
         return out
 
     def load_state(self, state: State) -> None:
@@ -853,6 +858,7 @@ class FirstOrderController:
         self.stats.load(state)
         esc = state.get("escaping")
         self.escaping = None if esc is None else np.asarray(esc, dtype=bool).copy()
+        self._team.load(state)
 
     def add_agents(self, count: int) -> None:
         """Append agents (not escaping) to the end of the team.
@@ -864,6 +870,7 @@ class FirstOrderController:
         """
         if self.escaping is not None:
             self.escaping = np.concatenate([self.escaping, np.zeros(count, dtype=bool)])
+        self._team.add(count)
 
     def remove_agents(self, indices: ArrayLike) -> None:
         """Drop agents from the team; the metric keeps what they covered.
@@ -875,6 +882,7 @@ class FirstOrderController:
         """
         if self.escaping is not None:
             self.escaping = np.delete(self.escaping, np.asarray(indices, dtype=int))
+        self._team.remove(indices)
 
     def summary_figures(self) -> dict[str, Any]:
         """No figures beyond the common counters.
@@ -1063,6 +1071,7 @@ class FirstOrderController:
         esc = self.escaping
         if not self.runs_blocks or (esc is not None and esc.any()):
             return 0, int(rec["k"])
+        self._team.check(x.shape[0])
         obs = self.obstacles
         assert obs is not None
         geo = self._geometry(obs)

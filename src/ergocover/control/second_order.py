@@ -33,6 +33,7 @@ from ergocover.control.contract import (
     ControllerStats,
     Observation,
     State,
+    TeamSize,
     load_metric_state,
     metric_state,
 )
@@ -230,6 +231,7 @@ class SecondOrderController:
     scaling: SpeedScaling = field(init=False)
     _p: FloatArray | None = field(default=None, init=False, repr=False)
     _tracked: NDArray[np.int_] | None = field(default=None, init=False, repr=False)
+    _team: TeamSize = field(default_factory=TeamSize, init=False, repr=False, compare=False)
     _parked_cache: tuple[bytes, ObstacleSet, SpeedScaling] | None = field(
         default=None, init=False, repr=False, compare=False
     )
@@ -282,6 +284,7 @@ class SecondOrderController:
         self.stats = SecondOrderStats()
         self._p = None
         self._tracked = None
+        self._team.reset()
 
     def tracking_control(
         self,
@@ -379,6 +382,7 @@ class SecondOrderController:
             n = self.basis.ndim
             self._p = np.concatenate([self._p, np.zeros((count, n))])
             self._tracked = np.concatenate([self._tracked, np.full(count, -1)])
+        self._team.add(count)
 
     def remove_agents(self, indices: ArrayLike) -> None:
         """Drop the per-agent state of agents leaving the team.
@@ -393,6 +397,7 @@ class SecondOrderController:
             keep[np.asarray(indices, dtype=int)] = False
             self._p = self._p[keep]
             self._tracked = self._tracked[keep]
+        self._team.remove(indices)
 
     @property
     def bound(self) -> float:
@@ -412,6 +417,7 @@ class SecondOrderController:
         if self._p is not None and self._tracked is not None:
             out["p"] = self._p.copy()
             out["tracked"] = self._tracked.copy()
+        out.update(self._team.state())
         return out
 
     def load_state(self, state: State) -> None:
@@ -428,6 +434,7 @@ class SecondOrderController:
         p, tracked = state.get("p"), state.get("tracked")
         self._p = None if p is None else np.array(p, dtype=float)
         self._tracked = None if tracked is None else np.array(tracked, dtype=np.int_)
+        self._team.load(state)
 
     def _evade(
         self,
@@ -755,6 +762,7 @@ class SecondOrderController:
                 "positions or velocities contain NaN or inf: no control is safe for an agent "
                 "whose position is unknown; check the measurements"
             )
+        self._team.check(x.shape[0])
         obstacle_centers = ob.obstacle_centers
         obstacle_velocities = ob.obstacle_velocities
         obs = self.obstacles

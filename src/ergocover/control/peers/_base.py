@@ -35,6 +35,7 @@ from ergocover.control.contract import (
     ControllerStats,
     Observation,
     State,
+    TeamSize,
     load_metric_state,
     metric_state,
 )
@@ -106,6 +107,7 @@ class PeerController:
     escaping: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
     _spec: StepWorkspace | None = field(default=None, init=False, repr=False, compare=False)
     _reach: FloatArray = field(init=False, repr=False, compare=False)
+    _team: TeamSize = field(default_factory=TeamSize, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.u_max) and self.u_max > 0):
@@ -164,6 +166,7 @@ class PeerController:
                 "positions contain NaN or inf: no control is safe for an agent "
                 "whose position is unknown; check the measurements"
             )
+        self._team.check(x.shape[0])
         spec = self._workspace(x.shape[0])
         # authors' order: add f_k(x(t)) dt, then compute the control from the updated sums
         spec.tables(x)
@@ -213,6 +216,7 @@ class PeerController:
         out.update(
             {f"{self.method}.{k}": np.array(v, copy=True) for k, v in self.own_state().items()}
         )
+        out.update(self._team.state())
         return out
 
     def load_state(self, state: State) -> None:
@@ -228,6 +232,7 @@ class PeerController:
         self.stats.load(state)
         esc = state.get("escaping")
         self.escaping = None if esc is None else np.asarray(esc, dtype=bool).copy()
+        self._team.load(state)
         prefix = f"{self.method}."
         self.load_own_state(
             {
@@ -248,6 +253,7 @@ class PeerController:
         if self.escaping is not None:
             self.escaping = np.concatenate([self.escaping, np.zeros(count, dtype=bool)])
         self.agents_added(int(count))
+        self._team.add(count)
         self.team_changed()
 
     def remove_agents(self, indices: ArrayLike) -> None:
@@ -262,6 +268,7 @@ class PeerController:
         if self.escaping is not None:
             self.escaping = np.delete(self.escaping, idx)
         self.agents_removed(idx)
+        self._team.remove(idx)
         self.team_changed()
 
     def set_escaping(self, mask: NDArray[np.bool_] | None) -> None:
@@ -279,6 +286,7 @@ class PeerController:
         self.metric.reset()
         self.stats = ControllerStats()
         self.escaping = None
+        self._team.reset()
         self.load_own_state({})
 
     def summary_figures(self) -> dict[str, Any]:
