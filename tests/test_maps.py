@@ -219,6 +219,7 @@ def test_messages_of_a_map_scenario_quote_the_maps_frame() -> None:
     msg = message(["agents.positions=[[-10.0, 0.0], [30, 0.0]]"])
     assert "agents.positions[1] [30.0, 0.0] is outside the map ([-10.0, -7.5]..[10.0, 7.5])" in msg
     assert "agents.positions[0] [-10.0, 0.0] starts inside the margin of the map" in msg
+    assert "agents.positions[1] [30.0, 0.0] starts" not in msg  # outside: said once, as that
     msg = message(["events=[{time: 0.05, kind: join, position: [-9.99, 0.0]}]"])
     assert "joining at t = 0.05 at [-9.99, 0.0]" in msg
     msg = message(["obstacles=[{center: [15, 0], radius: 0.3}]"])

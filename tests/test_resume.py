@@ -115,8 +115,21 @@ def _as_single_npy(path: Path, array: np.ndarray) -> None:
             lambda p, s: _as_single_npy(p, s["x"]),
             "a single .npy array",
         ),
+        (lambda p, s: p.write_bytes(bytes(range(256)) * 8), "it is not an .npz file"),
+        (lambda p, s: p.write_text("done: 12\n"), "it is not an .npz file"),
     ],
-    ids=["truncated", "empty", "pickled", "shape", "other array", "kind", "missing", "npy"],
+    ids=[
+        "truncated",
+        "empty",
+        "pickled",
+        "shape",
+        "other array",
+        "kind",
+        "missing",
+        "npy",
+        "random bytes",
+        "text",
+    ],
 )
 def test_damaged_checkpoint_is_named_not_pickle_advice(
     tmp_path: Path, damage: Any, reason: str

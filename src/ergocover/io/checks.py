@@ -244,10 +244,10 @@ def _start_problems(
     """
     out: list[str] = []
     lo, hi = _user(np.zeros_like(lengths), origin), _user(lengths, origin)
-    for j, p in enumerate(pos):
-        if np.any(p < 0) or np.any(p > lengths):
-            box = "the domain" if not np.any(origin) else f"the map ({lo}..{hi})"
-            out.append(f"agents.positions[{j}] {_user(p, origin)} is outside {box}")
+    outside = np.any((pos < 0) | (pos > lengths), axis=1)
+    for j in (int(v) for v in np.flatnonzero(outside)):
+        box = "the domain" if not np.any(origin) else f"the map ({lo}..{hi})"
+        out.append(f"agents.positions[{j}] {_user(pos[j], origin)} is outside {box}")
     shapes, index = build_shapes(s)
     if len(shapes):
         d, _ = shapes.distance_normal(pos)
@@ -255,7 +255,8 @@ def _start_problems(
             limit = it.margin if s.avoidance.enabled else 0.0
             what = "inside the margin of" if s.avoidance.enabled else "inside"
             name = "the map" if index[k] < 0 else f"obstacles[{index[k]}] ({it.shape.kind})"
-            for j in (int(v) for v in np.flatnonzero(d[:, k] < limit)):
+            # a start outside the domain is reported as that, once
+            for j in (int(v) for v in np.flatnonzero((d[:, k] < limit) & ~outside)):
                 out.append(
                     f"agents.positions[{j}] {_user(pos[j], origin)} starts {what} {name} (signed "
                     f"distance {d[j, k]:.4g} < {limit:g}); move it out"
@@ -266,7 +267,7 @@ def _start_problems(
         d = np.linalg.norm(pos - initial_center(o), axis=1)
         limit = o.extent + o.margin if s.avoidance.enabled else o.extent
         what = "inside the margin of" if s.avoidance.enabled else "inside"
-        for j in (int(v) for v in np.flatnonzero(d < limit)):
+        for j in (int(v) for v in np.flatnonzero((d < limit) & ~outside)):
             out.append(
                 f"agents.positions[{j}] {_user(pos[j], origin)} starts {what} obstacles[{i}] "
                 f"(distance {d[j]:.4g} to its centre < {limit:g}); move it out"

@@ -550,6 +550,14 @@ def _read_npz(path: Path) -> dict[str, NDArray[Any]]:
         With the reason in words, for anything that is not a complete ``.npz`` of plain arrays.
     """
     try:
+        with open(path, "rb") as fh:
+            head = fh.read(6)
+    except OSError as err:
+        raise ValueError(f"it cannot be read ({err.strerror or err})") from None
+    if head and not head.startswith((b"PK", b"\x93NUMPY")):
+        # numpy would take any other bytes for a pickle and say so
+        raise ValueError("it is not an .npz file (neither a zip archive nor a NumPy array)")
+    try:
         data = np.load(path, allow_pickle=False)
     except Exception as err:  # any failure to decode an untrusted file means it is damaged
         raise ValueError(_npz_reason(err)) from None

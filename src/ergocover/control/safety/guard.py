@@ -145,7 +145,8 @@ def check_state(
         if inside.any():
             parts.append(describe_agents(inside, "inside an obstacle"))
         if outside.any():
-            parts.append(describe_agents(outside, f"outside the domain [0, {upper.tolist()}]"))
+            box = " x ".join(f"[0, {float(u):g}]" for u in upper)
+            parts.append(describe_agents(outside, f"outside the domain {box}"))
         raise UnsafeStateError(
             "unsafe measured state: "
             + "; ".join(parts)
