@@ -223,3 +223,17 @@ def test_view_draws_shapes_and_maps_in_the_page_frame(
     without = page.evaluate(grey)
     assert with_shapes > 2000 and without < with_shapes / 4
     assert errors == [] and all(r.startswith("file:") for r in requests)
+
+
+def test_the_box_of_a_violin_marks_the_tables_quartiles_on_a_log_axis() -> None:
+    import re
+
+    from ergocover.viz._svg import Axes
+
+    values = [1e-4, 1e-3, 1e-2, 1e-1]  # an even count: the median is between the middle two
+    ax = Axes(xlim=(0.0, 1.0), ylim=(1e-5, 1.0), ylog=True)
+    ax.violin(0.5, values, "C0", "ergodic")
+    svg = "".join(ax.parts)
+    median = float(re.search(r'data-median="([^"]+)"', svg).group(1))  # type: ignore[union-attr]
+    assert median == pytest.approx(float(np.median(values)))  # 0.0055, not the geometric 3.2e-3
+    assert "median 5.50e-03, IQR 7.75e-04 to 0.0325, n = 4" in svg  # np.percentile's

@@ -157,7 +157,11 @@ class Axes:
     def violin(
         self, x: float, values: ArrayLike, color: str, name: str, half: float = 0.38
     ) -> None:
-        """A violin (Gaussian kernel density, in log space on a log axis) with a box inside."""
+        """A violin (Gaussian kernel density, in log space on a log axis) with a box inside.
+
+        The box marks the quartiles of the values (the table's); the density is smoothed in
+        log space on a log axis.
+        """
         v = np.asarray(values, float)
         v = v[np.isfinite(v)]
         if self.ylog:
@@ -165,11 +169,14 @@ class Axes:
         if v.size == 0:
             return
         s = np.log10(v) if self.ylog else v
-        q = np.percentile(s, [0, 25, 50, 75, 100])
-        spread = float(q[4] - q[0])
+        # the box's quartiles of the values themselves, as the report's table gives them (in
+        # log space an even count's median would be the geometric mean of the middle two)
+        vals = np.percentile(v, [0, 25, 50, 75, 100])
+        lo, hi = float(s.min()), float(s.max())
+        spread = hi - lo
         if v.size > 1 and spread > 0:
             bw = 1.06 * max(float(np.std(s)), spread / 50) * v.size ** (-0.2)
-            grid = np.linspace(q[0], q[4], 60)  # cut at the data, as the box whiskers
+            grid = np.linspace(lo, hi, 60)  # cut at the data, as the box whiskers
             dens = np.exp(-0.5 * ((grid[:, None] - s[None]) / bw) ** 2).sum(axis=1)
             dens = dens / dens.max() * half
             ys = 10.0**grid if self.ylog else grid
@@ -179,7 +186,6 @@ class Axes:
                 f'<polygon class="violin" data-name="{esc(name)}" fill="{color}" '
                 f'fill-opacity="0.25" stroke="{color}" points="{" ".join(left + right)}"/>'
             )
-        vals = 10.0**q if self.ylog else q
         w = half * 0.35
         x0, x1 = self.px(x - w), self.px(x + w)
         y25, y50, y75 = self.py(vals[1]), self.py(vals[2]), self.py(vals[3])
