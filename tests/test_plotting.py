@@ -330,7 +330,7 @@ def test_cli_report_and_figures_of_an_interrupted_run(tmp_path: Path) -> None:
 def test_legends_name_the_map_cells_and_the_keep_out_of_shapes() -> None:
     office = ergocover.run("map-office", overrides=["simulation.duration=0.5"])
     labels = _labels(plot_snapshots(office, pyplot=False).legend)
-    assert "occupied map cell" in labels
+    assert "occupied map cell" in labels and "obstacle" not in labels  # no red obstacle drawn
     assert "occupied map cell" in _labels(_Scene(office, 0.5, 320).fig.legends[0])
     mixed = ergocover.run("shapes-mixed", overrides=["simulation.duration=0.05"])
     labels = _labels(plot_snapshots(mixed, pyplot=False).legend)

@@ -377,6 +377,7 @@ class _Scene:
         handles = style.legend_handles(
             margins=any(p.rings or p.shapes for p in self.panels),
             map_cells=self.panels[0].world is not None and self.panels[0].world.grid is not None,
+            obstacles=any(p.circles or p.shapes for p in self.panels),
             low_density=False,
             # the red x only where the run has samples inside (the baseline without avoidance)
             inside=_has_inside(result, self.panels[0].world is not None),

@@ -366,6 +366,7 @@ def _legend_for(panels: Sequence[PanelArtists]) -> list[Any]:
     return style.legend_handles(
         margins=any(p.keepout is not None or p.shapes for p in panels),
         map_cells=any(p.map_image is not None for p in panels),
+        obstacles=any(p.obstacles or p.shapes for p in panels),
         low_density=any(p.low_density is not None for p in panels),
         inside=any(p.inside is not None for p in panels),
         obstacle_paths=any(p.obstacle_paths for p in panels),

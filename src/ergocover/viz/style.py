@@ -303,6 +303,7 @@ def legend_handles(
     failed: bool,
     starts: bool = True,
     map_cells: bool = False,
+    obstacles: bool = True,
     failed_marker: str = "X",
     trail_label: str = "agent trail",
     inside_label: str = "sample inside an obstacle",
@@ -316,6 +317,8 @@ def legend_handles(
         moving obstacles, failed agents and start markers are drawn.
     map_cells
         Whether a map's occupied cells are drawn (grey).
+    obstacles
+        Whether obstacles (red) are drawn.
     failed_marker
         The marker of a failed agent (``"X"`` in snapshots, a hollow ``"o"`` in animations).
     trail_label, inside_label
@@ -329,9 +332,9 @@ def legend_handles(
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    out: list[Any] = [
-        Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle"),
-    ]
+    out: list[Any] = []
+    if obstacles:
+        out.append(Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle"))
     if map_cells:
         out.append(Patch(facecolor=MAP_GREY, label="occupied map cell"))
     if margins:
