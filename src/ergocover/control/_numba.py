@@ -6,12 +6,15 @@ spectral sums (:func:`~ergocover.core.basis.spectral_update`), the bumps
 (:mod:`ergocover.geometry.fields`), the ergodic direction, the normalisation with its fallback
 (:mod:`ergocover.control.avoidance`), the bound of eq. 24, the walls and the safety filter
 (:mod:`ergocover.control.safety.static`) and phi (:func:`~ergocover.core.metric.phi_value`).
-Numpy runs them on whole batches; here they run on one agent or one (agent, obstacle) pair at a
-time, inside compiled loops over the agents and pairs, which removes the per-call overhead of
-numpy on small arrays. The only code of its own is that loop (:func:`_avoid`: the pairs within
-an influence radius, other agents found by a sweep along the first axis), the raw cosine tables
-(:func:`_tables`, by the angle-addition recurrence) and compiled implementations of the few
-array helpers of :mod:`ergocover.core._linalg` that numba lacks or compiles slowly.
+Numpy runs them on whole batches; here they run inside compiled loops over the agents, on one
+agent at a time or on chunks of (agent, obstacle) and (agent, agent) pairs, which removes the
+per-call overhead of numpy on small arrays. The code of its own is those loops (:func:`_avoid`,
+:func:`_blend`: the pairs within an influence radius, other agents found by a counting-sort
+cell grid in linear time, :func:`_grid`), the raw cosine tables (:func:`tables`, by the
+angle-addition recurrence), the harmonic sums as BLAS products (:func:`spectral2`), the
+compiled engine loop (``_block``), the first-order pair filter's rounds (the numpy filter's,
+bit for bit), and compiled implementations of the few array helpers of
+:mod:`ergocover.core._linalg` that numba lacks or compiles slowly.
 The two backends agree per step to rounding (about 1e-13 on the figure-3 scenario). The same
 source serves 2-D and 3-D (numba compiles it once per dimension).
 
