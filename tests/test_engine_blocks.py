@@ -26,7 +26,7 @@ CASES = [
     ("paper-fig3", ["simulation.duration=1.0", "simulation.record_every=64"]),
     ("paper-fig4", ["simulation.duration=1.0"]),  # no avoidance: the bare law
     ("paper-fig9", ["simulation.duration=1.0"]),  # the filter acts inside the kernel
-    ("swarm-32", ["simulation.duration=0.5"]),  # pairs close: blocks stop for the pair filter
+    ("swarm-32", ["simulation.duration=0.5"]),  # pairs close: the pair filter acts in blocks
     (
         "paper-fig3",
         [
@@ -72,10 +72,10 @@ def test_blocks_equal_one_step_at_a_time(name: str, overrides: list[str]) -> Non
     assert slow.block_steps == 0
     # the fast path really ran, and the per-step path took the rest
     assert fast.block_steps > 0
-    if name != "swarm-32":
-        assert fast.block_steps == fast.steps
-    else:
-        assert fast.block_steps < fast.steps
+    assert fast.block_steps == fast.steps
+    if name == "swarm-32":
+        # pairs within the pair filter's reach: the compiled filter ran inside the blocks
+        assert fast.ctrl.stats.pair_acted > 0
     _assert_same(fast, slow)
 
 

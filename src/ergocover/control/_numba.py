@@ -1009,8 +1009,9 @@ class NumbaStep:
         metric: Any,
         phi: CompiledPhi,
         guard: bool,
-        pair_sq: float,
+        pair_keep: float,
         total: NDArray[np.int64],
+        pair_stats: NDArray[np.int64],
         rec: dict[str, Any],
     ) -> tuple[int, int]:
         """Up to ``steps`` steps in compiled code, with their records (see ``_block``).
@@ -1030,10 +1031,14 @@ class NumbaStep:
             The controller's compiled ``phi`` (its buffers).
         guard
             Stop before a step whose state is not clear of the keep-out balls and the walls.
-        pair_sq
-            Stop before a step with a pair closer than ``sqrt(pair_sq)`` (``<= 0``: no test).
+        pair_keep
+            The agents' keep-out distance for the pair filter (``<= 0``: no pair filter): a
+            step whose pairs come within the filter's reach runs the compiled filter; a measured
+            pair already closer than it stops the block.
         total
             ``(3,)`` counts, added to.
+        pair_stats
+            ``(3,)`` pair filter counts (acted, held, conflicts), added to.
         rec
             The engine's buffers and counters: ``every, done, n_steps, k, base, cap, u_sum,
             r_t, r_pos, r_ctl, r_phi, bx, bu, brec, j0``.
@@ -1087,7 +1092,11 @@ class NumbaStep:
             self.counts,
             total,
             guard,
-            pair_sq,
+            pair_keep,
+            float(_tolerances.PAIR_INFLATE),
+            int(team._ROUNDS),
+            np.ones(self.n_agents),
+            pair_stats,
             rec["every"],
             rec["done"],
             rec["n_steps"],
@@ -1153,7 +1162,11 @@ def _block_entry(token: int):
         counts,
         total,
         guard,
-        pair_sq,
+        pair_keep,
+        inflate,
+        rounds,
+        scale,
+        pair_stats,
         every,
         done0,
         n_steps,
@@ -1173,16 +1186,20 @@ def _block_entry(token: int):
         """Up to ``steps`` first-order steps with their records; returns ``(steps done, k)``.
 
         Each step is the per-step path's when its "nothing to do" tests pass (the state is
-        clear of every keep-out ball and the walls, and every pair is farther apart than the
-        pair filter's reach at full speed): the same kernel, the same Euler step, the same
-        record. The loop stops *before* a step where a test fails (the caller takes that step
-        on the full path) and *after* the record that fills the record window.
+        clear of every keep-out ball and the walls, and no measured pair is closer than the
+        keep-out): the same kernel, the same pair filter where pairs come within its reach
+        (the compiled rounds), the same Euler step, the same record. The loop stops *before*
+        a step where a test fails (the caller takes that step on the full path) and *after*
+        the record that fills the record window.
         """
         if token < 0:  # never; see _sources_hash
             return 0, k0
         n_agents, ndim = x.shape
         agent_time = clock[0]
         time = clock[1]
+        # the measured-pair check of the per-step path (FirstOrderController._check_pairs)
+        floor = pair_keep * (1.0 - 1e-9)
+        floor_sq = floor * floor * (1.0 + 1e-12)
         k = k0
         s = 0
         while s < steps:
@@ -1195,7 +1212,8 @@ def _block_entry(token: int):
                 break
             if guard and not state_is_clear(x, centers, keepout, upper):
                 break
-            if pair_sq > 0.0 and not _apart(x, pair_sq):
+            # measured pairs closer than the keep-out: the per-step path pushes them apart
+            if pair_keep > 0.0 and not _apart(x, floor_sq):
                 break
             agent_time = agent_time + n_dt
             time = time + dt
@@ -1232,6 +1250,20 @@ def _block_entry(token: int):
             )
             for c in range(total.shape[0]):
                 total[c] += counts[c]
+            if pair_keep > 0.0 and not pairs_are_apart(x, u, dt, pair_keep * inflate):
+                # the pair filter, as the per-step path runs it (the same compiled rounds)
+                pair_stats[2] += _team_filter(x, u, dt, pair_keep, inflate, rounds, scale)
+                acted = 0
+                for j in range(n_agents):
+                    if scale[j] < 1.0:
+                        acted += 1
+                        if scale[j] == 0.0:
+                            pair_stats[1] += 1
+                if acted:
+                    pair_stats[0] += acted
+                    for j in range(n_agents):
+                        for i in range(ndim):
+                            u[j, i] = u[j, i] * scale[j]
             for j in range(n_agents):
                 for i in range(ndim):
                     x[j, i] = x[j, i] + u[j, i] * dt

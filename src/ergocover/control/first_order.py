@@ -1049,9 +1049,9 @@ class FirstOrderController:
         compiled call (:func:`~ergocover.control._numba._block`), so Python is entered once
         per block. Each step is exactly the step :meth:`step` would take, because the block
         stops *before* any step where the per-step path would do more than the compiled
-        kernel: a measured state inside a margin or outside the box (the guard), a pair
-        within the pair filter's reach at full speed, a non-finite position, or an agent in
-        escape mode. The engine then takes that step with :meth:`step`.
+        kernel and the compiled pair filter: a measured state inside a margin or outside the
+        box (the guard), a measured pair closer than the keep-out, a non-finite position, or
+        an agent in escape mode. The engine then takes that step with :meth:`step`.
 
         Parameters
         ----------
@@ -1081,15 +1081,13 @@ class FirstOrderController:
         if fn is None:
             fn = self._phi_numba = kernel.CompiledPhi(self.basis.lambdas)
         opts = self.avoidance
-        pair_sq = -1.0
+        pair_keep = 0.0
         if opts is not None and opts.safety_filter and opts.inter_agent and x.shape[0] > 1:
-            # farther apart than the filter's reach at full speed: nothing for it to do
-            reach = (opts.agent_radius + opts.agent_margin) * PAIR_INFLATE
-            reach += 2.0 * self.u_max * self.dt
-            pair_sq = reach * reach * (1.0 + 1e-12)
+            pair_keep = opts.agent_radius + opts.agent_margin
         total = np.zeros(3, dtype=np.int64)
+        pairs = np.zeros(3, dtype=np.int64)
         done, k = stepper.run_block(  # type: ignore[attr-defined]
-            x, steps, obs.centers, self.metric, fn, opts is not None, pair_sq, total, rec
+            x, steps, obs.centers, self.metric, fn, opts is not None, pair_keep, total, pairs, rec
         )
         st = self.stats
         st.steps += done
@@ -1097,6 +1095,10 @@ class FirstOrderController:
             st.filter_acted += int(total[0])
             st.filter_held += int(total[1])
             st.fallback += int(total[2])
+        if pairs.any():
+            st.pair_acted += int(pairs[0])
+            st.pair_held += int(pairs[1])
+            st.pair_conflicts += int(pairs[2])
         return done, k
 
     def _stepper(self, n_agents: int, geo: _Geometry) -> object:
