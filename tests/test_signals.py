@@ -194,3 +194,31 @@ def test_ctrl_c_while_rendering_an_animation(tmp_path: Path) -> None:
         "error: interrupted while rendering the animation; nothing written, run is unchanged\n"
     )
     assert not [p.name for p in (tmp_path / "run").iterdir() if "animation" in p.name]
+
+
+def test_a_signal_that_c_code_turned_into_another_error_is_still_an_interruption() -> None:
+    # matplotlib's converters turn the exception raised by the handler inside a draw call
+    # into "ValueError: Invalid affine transformation matrix" (seen once in CI, while an
+    # animation rendered); the command must still end as interrupted (exit 130)
+    from ergocover.cli import _signals
+
+    with _signals.handled():
+        _signals.on_interrupt("interrupted while rendering")
+        with pytest.raises(_signals.Interrupted) as got:
+            try:
+                try:
+                    _signals._handler(signal.SIGINT, None)  # what the signal would do
+                except _signals.Interrupted:
+                    raise ValueError("Invalid affine transformation matrix") from None
+            except ValueError:
+                _signals.reraise_if_interrupted("interrupted while rendering")
+                raise
+        assert got.value.exit_code == 130 and str(got.value) == "interrupted while rendering"
+        # without a signal, the error is the error
+        _signals.on_interrupt("interrupted while rendering")
+        with pytest.raises(ValueError):
+            try:
+                raise ValueError("a real bug")
+            except ValueError:
+                _signals.reraise_if_interrupted("interrupted while rendering")
+                raise

@@ -505,12 +505,16 @@ def animate(
     _guard(lambda: check_writable(target))
     message = f"interrupted while rendering the animation; nothing written, {folder} is unchanged"
     _signals.on_interrupt(message)
+
+    def render() -> Any:
+        try:
+            return animate_folder(folder, out, fps=fps, duration=duration, trail=trail, fmt=format_)
+        except Exception:
+            _signals.reraise_if_interrupted(message)  # a signal the drawing code turned into
+            raise  # another exception: still an interruption
+
     try:
-        info = _guard(
-            lambda: animate_folder(
-                folder, out, fps=fps, duration=duration, trail=trail, fmt=format_
-            )
-        )
+        info = _guard(render)
     except OSError as err:
         _fail(
             f"{target}: cannot write the animation there ({os_reason(err)}); nothing "

@@ -67,6 +67,9 @@ def _handler(signum: int, _frame: FrameType | None) -> None:  # signal.signal's 
     elif _state.mode == "defer":
         _state.pending, _state.count = signum, _state.count + 1
     else:
+        # remembered too: C code (matplotlib's converters) can turn the exception raised here
+        # into another one; the command then still knows that a signal ended it
+        _state.pending, _state.count = signum, _state.count + 1
         raise Interrupted(signum, _state.message)
 
 
@@ -80,6 +83,7 @@ def install() -> None:
 def on_interrupt(message: str) -> None:
     """From now on a signal aborts the command with ``message`` (``abort`` mode)."""
     _state.mode, _state.message, _state.flag = "abort", message, None
+    _state.pending, _state.count = None, 0
 
 
 def stop_with(flag: Any) -> None:
@@ -93,8 +97,25 @@ def defer() -> None:
 
 
 def pending() -> tuple[int | None, int]:
-    """The last signal received since :func:`stop_with` (``None`` if none) and how many."""
+    """The last signal received since :func:`stop_with` or :func:`on_interrupt` (``None`` if
+    none) and how many."""
     return _state.pending, _state.count
+
+
+def reraise_if_interrupted(message: str) -> None:
+    """Inside ``except``: if a signal arrived in abort mode, raise :class:`Interrupted` instead.
+
+    For code that calls into C extensions, which may turn the :class:`Interrupted` raised by
+    the handler into an exception of their own (matplotlib: ``ValueError: Invalid affine
+    transformation matrix`` while drawing).
+
+    Parameters
+    ----------
+    message
+        The message of the interruption.
+    """
+    if _state.pending is not None:
+        raise Interrupted(_state.pending, message) from None
 
 
 @contextmanager
