@@ -521,27 +521,39 @@ def case7(quick: bool, long_steps: int | None = None, full: bool = False) -> lis
 
 
 # ---------------------------------------------------------------------------- case 8
+def many_agents_world(n: int, steps: int) -> dict[str, Any]:
+    """The scenario of case 8 (and ``tools/profile_many.py``) for ``n`` agents and ``steps``.
+
+    The figure-3 scenario scaled to the density of case 2 at N = 1024 (1000 agents per unit
+    area), with the ten obstacles of case 2 scaled with the domain, recording every step.
+    """
+    from ergocover.io.loading import load_scenario_dict
+
+    side = float(np.sqrt(n / 1000.0))
+    data, _, _ = load_scenario_dict("paper-fig3")
+    data["domain"] = {"lengths": [side, side]}
+    data["agents"].update({"positions": None, "count": n})
+    data["obstacles"] = [
+        {"center": [c * side for c in o["center"]], "radius": o["radius"] * side}
+        for o in TEN_OBSTACLES
+    ]
+    data["simulation"].update({"duration": steps * 0.001, "record_every": 1})
+    return data
+
+
 _MANY_SCRIPT = (
     _HWM
     + """
 import json, sys, tempfile, time
 import numpy as np
 from pathlib import Path
-from benchmarks.cases import TEN_OBSTACLES
+from benchmarks.cases import many_agents_world
 from ergocover.io.build import build_problem
-from ergocover.io.loading import load_scenario_dict, scenario_from_dict
+from ergocover.io.loading import scenario_from_dict
 from ergocover.sim.engine import Simulation
 from ergocover.sim.records import RECORDS
 n, steps = int(sys.argv[1]), int(sys.argv[2])
-side = float(np.sqrt(n / 1000.0))  # the density of case 2 at N = 1024: 1000 agents per unit area
-data, _, _ = load_scenario_dict("paper-fig3")
-data["domain"] = {"lengths": [side, side]}
-data["agents"].update({"positions": None, "count": n})
-data["obstacles"] = [
-    {"center": [c * side for c in o["center"]], "radius": o["radius"] * side}
-    for o in TEN_OBSTACLES
-]
-data["simulation"].update({"duration": steps * 0.001, "record_every": 1})
+data = many_agents_world(n, steps)
 t0 = time.perf_counter()
 p = build_problem(scenario_from_dict(data))
 build_s = time.perf_counter() - t0

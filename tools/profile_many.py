@@ -14,28 +14,18 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks.cases import TEN_OBSTACLES
+from benchmarks.cases import many_agents_world
 
 from ergocover.io.build import build_problem
-from ergocover.io.loading import load_scenario_dict, scenario_from_dict
+from ergocover.io.loading import scenario_from_dict
 from ergocover.sim.engine import Simulation
 
 
 def main() -> None:
     n, steps = int(sys.argv[1]), int(sys.argv[2])
-    side = float(np.sqrt(n / 1000.0))
-    data, _, _ = load_scenario_dict("paper-fig3")
-    data["domain"] = {"lengths": [side, side]}
-    data["agents"].update({"positions": None, "count": n})
-    data["obstacles"] = [
-        {"center": [c * side for c in o["center"]], "radius": o["radius"] * side}
-        for o in TEN_OBSTACLES
-    ]
-    data["simulation"].update({"duration": steps * 0.001, "record_every": 1})
+    data = many_agents_world(n, steps)
     sim = Simulation(build_problem(scenario_from_dict(data)))
     profile = cProfile.Profile()
     start = time.perf_counter()
