@@ -39,8 +39,20 @@ CASES = [
             "obstacles=[{center: [0.5, 0.5, 0.5], radius: 0.15}]",
         ],
     ),
+    (
+        # a crowd among obstacles: the filter, the guard's decisions and the pair filter
+        "paper-fig3",
+        [
+            "simulation.duration=0.06",
+            "simulation.record_every=10",
+            "agents.positions=null",
+            "agents.count=400",
+            "obstacles=[{center: [0.5, 0.5], radius: 0.1}, {center: [0.2, 0.3], radius: 0.05},"
+            " {center: [0.7, 0.2], radius: 0.08}, {center: [0.3, 0.8], radius: 0.05}]",
+        ],
+    ),
 ]
-IDS = ["fig3", "fig3-every7", "fig3-every64", "fig4", "fig9", "swarm-32", "fig3-3d"]
+IDS = ["fig3", "fig3-every7", "fig3-every64", "fig4", "fig9", "swarm-32", "fig3-3d", "crowd"]
 
 
 def _problem(name: str, overrides: list[str], blocks: bool) -> Problem:
@@ -76,12 +88,17 @@ def test_blocks_equal_one_step_at_a_time(name: str, overrides: list[str]) -> Non
     if name == "swarm-32":
         # pairs within the pair filter's reach: the compiled filter ran inside the blocks
         assert fast.ctrl.stats.pair_acted > 0
+    if len(fast.x) == 400:
+        # agents stopped on keep-out surfaces by the filter (the guard has nothing to do
+        # there) and pairs held by the pair filter, all inside the blocks
+        assert fast.ctrl.stats.filter_acted > 0
+        assert fast.ctrl.stats.pair_held > 0
     _assert_same(fast, slow)
 
 
-def test_blocks_stop_for_the_guard_and_steer_out() -> None:
-    # an agent measured inside a margin at the start: the block stops, the per-step path's
-    # guard steers it out, and the blocks go on
+def test_blocks_steer_agents_out_of_a_margin_as_the_guard_does() -> None:
+    # an agent measured inside a margin at the start: the compiled guard steers it out inside
+    # the block, as the per-step path's guard does
     runs = []
     for blocks in (True, False):
         p = _problem("paper-fig9", ["simulation.duration=0.3"], blocks)
@@ -91,6 +108,44 @@ def test_blocks_stop_for_the_guard_and_steer_out() -> None:
         runs.append(_run(p))
     fast, slow = runs
     assert fast.ctrl.stats.margin_exits > 0
+    assert fast.block_steps == fast.steps
+    _assert_same(fast, slow)
+
+
+def test_an_agent_on_a_keepout_surface_stays_in_the_block() -> None:
+    # the filter lets steps end on a keep-out surface; the guard has nothing to do there, so
+    # the block goes on (it used to stop on any agent within rounding of a surface)
+    runs = []
+    for blocks in (True, False):
+        p = _problem("paper-fig9", ["simulation.duration=0.3"], blocks)
+        obs = p.obstacles
+        x0 = obs.centers[0] + np.array([obs.keepout[0], 0.0])
+        while np.hypot(*(x0 - obs.centers[0])) < obs.keepout[0]:
+            x0[0] = np.nextafter(x0[0], np.inf)
+        assert np.hypot(*(x0 - obs.centers[0])) <= obs.keepout[0] * (1 + 1e-15)
+        p.initial_positions[0] = x0
+        runs.append(_run(p))
+    fast, slow = runs
+    assert fast.ctrl.stats.margin_exits == 0
+    assert fast.block_steps == fast.steps
+    _assert_same(fast, slow)
+
+
+def test_blocks_stop_where_the_guard_recovers_an_agent() -> None:
+    # an agent inside an obstacle (a robot's measurement, recovered): the block stops, the
+    # per-step path recovers it, and the blocks go on
+    runs = []
+    for blocks in (True, False):
+        p = _problem("paper-fig9", ["simulation.duration=0.3"], blocks)
+        ctrl = p.controller
+        ctrl.on_unsafe = "recover"  # type: ignore[attr-defined]
+        sim = Simulation(p)
+        obs = p.obstacles
+        sim.x[0] = obs.centers[0] + np.array([0.9 * obs.radii[0], 0.0])
+        assert sim.run()
+        runs.append(sim)
+    fast, slow = runs
+    assert fast.ctrl.stats.recoveries > 0
     assert 0 < fast.block_steps < fast.steps
     _assert_same(fast, slow)
 

@@ -251,3 +251,116 @@ def test_compiled_pair_filter_is_the_numpy_one_bit_for_bit(
     np.testing.assert_array_equal(b.acted, a.acted)
     np.testing.assert_array_equal(b.held, a.held)
     assert b.conflicts == a.conflicts
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(1, 200),
+    st.sampled_from([2, 3]),
+    st.integers(1, 12),
+    st.sampled_from(["margins", "surfaces", "inside", "outside", "centre"]),
+    st.integers(0, 2**16),
+)
+def test_compiled_guard_decides_and_steers_as_check_state(
+    n_points: int, ndim: int, n_obs: int, layout: str, seed: int
+) -> None:
+    k = pytest.importorskip("ergocover.control._numba")
+    from ergocover.control.safety.guard import check_state
+    from ergocover.core.errors import UnsafeStateError
+
+    rng = np.random.default_rng(seed)
+    upper = np.full(ndim, rng.uniform(0.5, 3.0))
+    centers = rng.random((n_obs, ndim)) * upper
+    radii = rng.uniform(0.01, 0.2, n_obs)
+    keepout = radii + rng.uniform(0.001, 0.1, n_obs)
+    owner = rng.integers(0, n_obs, n_points)
+    way = rng.standard_normal((n_points, ndim))
+    way /= np.sqrt((way * way).sum(axis=1))[:, None]
+    depth = rng.uniform(1.001, 1.5, n_points) * keepout[owner]
+    if layout == "surfaces":  # ends of steps the filter let stop on a keep-out surface
+        depth = keepout[owner].copy()
+    elif layout == "inside":
+        depth[0] = 0.5 * radii[owner[0]]
+    x = centers[owner] + way * depth[:, None]
+    x = np.clip(x, 0.0, upper)
+    if layout == "outside":
+        x[0, 0] = -1e-9
+    elif layout == "centre":
+        x[0] = centers[owner[0]]
+    directions = np.full_like(x, np.nan)
+    steered = k.margin_exits(x, centers, radii, keepout, upper, directions)
+    try:
+        guard = check_state(x, centers, radii, keepout, upper)
+    except UnsafeStateError:
+        assert steered == -1  # the full path's: it raises (or recovers)
+        return
+    assert steered >= 0
+    if guard is None:
+        assert steered == 0
+        assert not directions.any()
+    else:
+        assert steered == int(guard.in_margin.sum())
+        np.testing.assert_array_equal(directions, guard.directions)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(2, 300),
+    st.integers(0, 20),
+    st.sampled_from([2, 3]),
+    st.floats(0.0, 0.2),
+    st.sampled_from(["uniform", "clustered", "one point", "far apart"]),
+    st.integers(0, 2**16),
+)
+def test_compiled_closest_pair_is_the_numpy_one_bit_for_bit(
+    n_team: int, n_parked: int, ndim: int, keep: float, layout: str, seed: int
+) -> None:
+    pytest.importorskip("numba")
+    from ergocover.sim.engine import closest_pair
+
+    rng = np.random.default_rng(seed)
+    upper = np.ones(ndim)
+    points = rng.random((n_team + n_parked, ndim))
+    if layout == "clustered":
+        points = 0.5 + 0.01 * rng.standard_normal(points.shape)
+    elif layout == "one point":
+        points[:] = points[0]
+    elif layout == "far apart":
+        points = points * 1e-3 + np.arange(points.shape[0])[:, None] * 0.3
+        upper = points.max(axis=0) + 1.0
+    numpy_answer = closest_pair(points, n_team, keep, upper)
+    compiled_answer = closest_pair(points, n_team, keep, upper, compiled=True)
+    assert compiled_answer == numpy_answer
+    d = np.sqrt(((points[:, None] - points[None]) ** 2).sum(-1))
+    d[np.arange(d.shape[0]), np.arange(d.shape[0])] = np.inf
+    d[n_team:, n_team:] = np.inf  # two parked agents are not a pair
+    assert numpy_answer[0] == pytest.approx(d.min(), rel=1e-12)
+
+
+def test_compiled_directions_of_a_team_with_vanishing_rows() -> None:
+    # the rare branches of the batch primitives (B_j = 0, V* = 0) as the kernel compiles them
+    import numba
+
+    from ergocover.control import avoidance
+
+    pytest.importorskip("ergocover.control._numba")
+
+    @numba.njit
+    def both(b, x, centers, keepout):  # type: ignore[no-untyped-def]
+        p, zero = avoidance.ergodic_direction(b)
+        # V* vanishes for the agents whose B_j does not: the fallback tangent there
+        d, vanish = avoidance.unit_direction(p * zero[:, None], x, p, centers, keepout)
+        return p, zero, d, vanish
+
+    rng = np.random.default_rng(0)
+    b = rng.standard_normal((6, 2))
+    b[[1, 4]] = 0.0
+    x = rng.random((6, 2))
+    centers = np.array([[0.5, 0.5], [0.1, 0.9]])
+    keepout = np.array([0.1, 0.05])
+    got = both(b, x, centers, keepout)
+    p, zero = avoidance.ergodic_direction(b)
+    d, vanish = avoidance.unit_direction(p * zero[:, None], x, p, centers, keepout)
+    for a, e in zip(got, (p, zero, d, vanish), strict=True):
+        np.testing.assert_array_equal(a, e)
+    assert zero.sum() == 2 and vanish.sum() == 4

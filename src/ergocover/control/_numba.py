@@ -199,6 +199,19 @@ def _select(cond, a, b):
 
         return select_flat
 
+    if cond.ndim == 2:
+        # rows of points (N, n), broadcast as np.where does: (N, 1) conditions, (n,) rows
+        def select_rows(cond, a, b):
+            rows = max(cond.shape[0], _rows(a), _rows(b))
+            cols = max(cond.shape[1], _cols(a), _cols(b))
+            out = np.empty((rows, cols))
+            for r in range(rows):
+                for c in range(cols):
+                    out[r, c] = _at(a, r, c) if _at(cond, r, c) else _at(b, r, c)
+            return out
+
+        return select_rows
+
     def select_arrays(cond, a, b):
         out = np.empty(cond.shape)
         for idx in np.ndindex(cond.shape):
@@ -206,6 +219,44 @@ def _select(cond, a, b):
         return out
 
     return select_arrays
+
+
+def _rows(a):  # pragma: no cover - only compiled
+    """Rows of ``a`` as a 2-D operand of :func:`select` sees them (1 for scalars and rows)."""
+    raise NotImplementedError
+
+
+def _cols(a):  # pragma: no cover - only compiled
+    """Columns of ``a`` as a 2-D operand of :func:`select` sees them (1 for scalars)."""
+    raise NotImplementedError
+
+
+def _at(a, r, c):  # pragma: no cover - only compiled
+    """``a[r, c]`` of ``a`` broadcast to 2-D (scalars, rows ``(n,)`` and ``(N, 1)`` columns)."""
+    raise NotImplementedError
+
+
+@overload(_rows)
+def _rows_impl(a):
+    if _is_scalar(a) or a.ndim == 1:
+        return lambda a: 1
+    return lambda a: a.shape[0]
+
+
+@overload(_cols)
+def _cols_impl(a):
+    if _is_scalar(a):
+        return lambda a: 1
+    return lambda a: a.shape[-1]
+
+
+@overload(_at)
+def _at_impl(a, r, c):
+    if _is_scalar(a):
+        return lambda a, r, c: a
+    if a.ndim == 1:
+        return lambda a, r, c: a[c if a.shape[0] > 1 else 0]
+    return lambda a, r, c: a[r if a.shape[0] > 1 else 0, c if a.shape[1] > 1 else 0]
 
 
 def _entry(a, idx):  # pragma: no cover - only compiled
@@ -445,14 +496,41 @@ def _grid(x, radius):
 
 
 @register_jitable
-def _pair_scan(x, radius_sq, pa, pb, first_only):
-    """Count (and with room in ``pa``, ``pb``, list) the pairs ``a < b`` closer than
-    ``sqrt(radius_sq)``; each agent meets the agents of the ``3^n`` cells around its own.
+def _half_stencil(n):
+    """The cell offsets ``(K, n)`` in ``{-1, 0, 1}^n`` that are lexicographically positive:
+    with a cell's own agents, each pair of neighbouring cells is met once."""
+    count = (3**n - 1) // 2
+    off = np.empty((count, n), dtype=np.int64)
+    k = 0
+    for code in range(3**n):
+        rest = code
+        first = 0
+        row = np.empty(n, dtype=np.int64)
+        for i in range(n - 1, -1, -1):
+            row[i] = rest % 3 - 1
+            rest //= 3
+        for i in range(n):
+            if row[i] != 0:
+                first = row[i]
+                break
+        if first > 0:
+            off[k] = row
+            k += 1
+    return off
 
-    The order is fixed: ``a`` increasing, then the cells, then ``b`` increasing. With
-    ``first_only`` the scan stops at the first pair.
+
+@register_jitable
+def _pair_scan(x, radius_sq, pa, pb, first_only):
+    """Count the pairs ``a < b`` closer than ``sqrt(radius_sq)``, listing the first
+    ``pa.size`` of them in ``pa``, ``pb``; with ``first_only`` the scan stops at the first.
+
+    Up to :data:`_DENSE` agents every pair is compared. Above, each occupied cell of the grid
+    (:func:`_grid`) meets itself and the lexicographically positive half of its ``3^n``
+    neighbours, on the positions gathered in cell order: each candidate pair is compared once,
+    on contiguous memory. The order is fixed by the positions alone.
     """
     n_agents, n = x.shape
+    cap = pa.size
     count = 0
     if n_agents <= _DENSE:
         # a handful of agents: every pair, in index order (the grid costs more than it saves)
@@ -463,62 +541,80 @@ def _pair_scan(x, radius_sq, pa, pb, first_only):
                     e = x[a, i] - x[b, i]
                     q += e * e
                 if q < radius_sq:
-                    if count < pa.size:
+                    if count < cap:
                         pa[count] = a
                         pb[count] = b
                     count += 1
                     if first_only:
                         return count
         return count
-    ncell, lin, starts, order = _grid(x, math.sqrt(radius_sq))
+    ncell, _, starts, order = _grid(x, math.sqrt(radius_sq))
+    xs = np.empty((n_agents, n))
+    for t in range(n_agents):
+        for i in range(n):
+            xs[t, i] = x[order[t], i]
+    stencil = _half_stencil(n)
     coord = np.empty(n, dtype=np.int64)
-    for a in range(n_agents):
-        rest = lin[a]
+    for cell in range(starts.size - 1):
+        t0 = starts[cell]
+        t1 = starts[cell + 1]
+        if t0 == t1:
+            continue
+        rest = cell
         for i in range(n - 1, -1, -1):
             coord[i] = rest % ncell[i]
             rest //= ncell[i]
-        for off in range(3**n):
-            code = off
-            idx = 0
-            valid = True
-            for i in range(n):
-                c = coord[i] + (code % 3) - 1
-                code //= 3
-                if c < 0 or c >= ncell[i]:
-                    valid = False
-                idx = idx * ncell[i] + c
-            if not valid:
-                continue
-            for t in range(starts[idx], starts[idx + 1]):
-                b = order[t]
-                if b <= a:
-                    continue
-                q = 0.0
+        for s in range(-1, stencil.shape[0]):
+            if s < 0:
+                other = cell
+            else:
+                other = 0
+                valid = True
                 for i in range(n):
-                    e = x[a, i] - x[b, i]
-                    q += e * e
-                if q < radius_sq:
-                    if count < pa.size:
-                        pa[count] = a
-                        pb[count] = b
-                    count += 1
-                    if first_only:
-                        return count
+                    c = coord[i] + stencil[s, i]
+                    if c < 0 or c >= ncell[i]:
+                        valid = False
+                    other = other * ncell[i] + c
+                if not valid:
+                    continue
+            u0 = starts[other]
+            u1 = starts[other + 1]
+            for ta in range(t0, t1):
+                first = ta + 1 if s < 0 else u0
+                for tb in range(first, u1):
+                    q = 0.0
+                    for i in range(n):
+                        e = xs[ta, i] - xs[tb, i]
+                        q += e * e
+                    if q < radius_sq:
+                        if count < cap:
+                            a = order[ta]
+                            b = order[tb]
+                            pa[count] = min(a, b)
+                            pb[count] = max(a, b)
+                        count += 1
+                        if first_only:
+                            return count
     return count
 
 
 @register_jitable
 def _close_pairs(x, radius_sq):
-    """Pairs ``(a, b)``, ``a < b``, with ``|x_a - x_b|^2 < radius_sq`` (:func:`_pair_scan`,
-    twice: count, then fill). Linear in the agents plus the pairs."""
+    """Pairs ``(a, b)``, ``a < b``, with ``|x_a - x_b|^2 < radius_sq`` (:func:`_pair_scan`:
+    one pass into room for ``8 N`` pairs, a second one only if there are more). Linear in the
+    agents plus the pairs."""
     none = np.empty(0, dtype=np.int64)
     if x.shape[0] < 2 or not radius_sq > 0.0:
         return none, none
-    count = _pair_scan(x, radius_sq, none, none, False)
-    pa = np.empty(count, dtype=np.int64)
-    pb = np.empty(count, dtype=np.int64)
-    _pair_scan(x, radius_sq, pa, pb, False)
-    return pa, pb
+    room = 8 * x.shape[0]
+    pa = np.empty(room, dtype=np.int64)
+    pb = np.empty(room, dtype=np.int64)
+    count = _pair_scan(x, radius_sq, pa, pb, False)
+    if count > room:
+        pa = np.empty(count, dtype=np.int64)
+        pb = np.empty(count, dtype=np.int64)
+        _pair_scan(x, radius_sq, pa, pb, False)
+    return pa[:count], pb[:count]
 
 
 @register_jitable
@@ -640,28 +736,31 @@ def _avoid(
     u,
     counts,
 ):
-    """The controls from ``B_j``: eq. 18, 29, 24, the walls and the safety filter."""
+    """The controls from ``B_j``: eq. 18, 29, 24, the walls and the safety filter.
+
+    The direction, the bound and the walls run on the whole team at once (the primitives'
+    batch form: a few arrays per step, not a few per agent); the filter runs per agent, on the
+    agents near a ball.
+    """
     n_agents, n = x.shape
     mo = centers.shape[0]
-    p = np.empty((n_agents, n))
-    for j in range(n_agents):
-        pj, zero = avoidance.ergodic_direction(b[j])
-        p[j] = pj
-        if zero:
-            counts[2] += 1
+    p, zero = avoidance.ergodic_direction(b)
     if use_avoid:
         direction = _blend(x, p, centers, outer_sq, table, agent_outer_sq, inter, code)
     else:
         direction = -p
+    # normalised even without avoidance (|p| = 1 to rounding), as the kernel always did
+    dirs, vanish = avoidance.unit_direction(direction, x, p, centers, keepout)
     for j in range(n_agents):
-        # normalised even without avoidance (|p| = 1 to rounding), as the kernel always did
-        dj, vanish = avoidance.unit_direction(direction[j], x[j], p[j], centers, keepout)
-        if vanish:
+        if zero[j]:
             counts[2] += 1
-        v = static.reflect(x[j], static.clip_to_bound(u_max * dj, u_max), dt, upper)
-        if not (use_avoid and safety):
-            u[j] = v
-            continue
+        if vanish[j]:
+            counts[2] += 1
+    v = static.reflect(x, static.clip_to_bound(u_max * dirs, u_max), dt, upper)
+    if not (use_avoid and safety):
+        u[:] = v
+        return
+    for j in range(n_agents):
         near = False
         for o in range(mo):
             q = 0.0
@@ -671,14 +770,20 @@ def _avoid(
             if q < reach_sq[o]:
                 near = True
         if near:
-            vj, acted, held = static.filter_near(x[j], v, dt, upper, centers, keepout)
+            vj, acted, held = static.filter_near(x[j], v[j], dt, upper, centers, keepout)
             if acted:
                 counts[0] += 1
             if held:
                 counts[1] += 1
             u[j] = vj
-        elif static.in_box(x[j] + v * dt, upper):
-            u[j] = v
+            continue
+        inside = True
+        for i in range(n):
+            e = x[j, i] + v[j, i] * dt
+            if not (e >= 0.0 and e <= upper[i]):
+                inside = False
+        if inside:
+            u[j] = v[j]
         else:
             counts[1] += 1
             u[j] = 0.0
@@ -807,6 +912,86 @@ def state_is_clear(x, centers, keepout, upper):
     return True
 
 
+@register_jitable
+def _any_nonzero(row):
+    """Whether a row has a non-zero entry."""
+    for v in row:
+        if v != 0.0:
+            return True
+    return False
+
+
+@njit(cache=True)
+def margin_exits(x, centers, radii, keepout, upper, directions):
+    """:func:`~ergocover.control.safety.guard.check_state` for a state with no unsafe agent.
+
+    Parameters
+    ----------
+    x
+        ``(N, n)`` finite agent positions.
+    centers, radii, keepout
+        ``(M, n)`` obstacle centres, ``(M,)`` radii and keep-out radii.
+    upper
+        Upper corner of the domain.
+    directions
+        ``(N, n)``: receives the guard's outward unit directions, zero rows for the agents it
+        leaves alone.
+
+    Returns
+    -------
+    int
+        The agents inside a keep-out margin (steered out, their rows of ``directions`` set),
+        or ``-1`` where ``check_state`` would do more: a non-finite centre, an agent inside an
+        obstacle or outside the domain. The same distances (products and sums in the same
+        order, not fused: no fastmath), normals and order of sums as ``check_state``, so the
+        same decisions and directions, bit for bit.
+    """
+    n_agents, ndim = x.shape
+    n_obs = centers.shape[0]
+    for m in range(n_obs):
+        for i in range(ndim):
+            if not math.isfinite(centers[m, i]):
+                return -1
+    steered = 0
+    for j in range(n_agents):
+        for i in range(ndim):
+            if x[j, i] < 0.0 or x[j, i] > upper[i]:
+                return -1
+            directions[j, i] = 0.0
+        in_keep = False
+        for m in range(n_obs):
+            d2 = (x[j, 0] - centers[m, 0]) * (x[j, 0] - centers[m, 0])
+            for i in range(1, ndim):
+                e = x[j, i] - centers[m, i]
+                d2 += e * e
+            dist = math.sqrt(d2)
+            if dist < radii[m]:
+                return -1
+            # the sum over the obstacles, in order, of the normals of the balls the agent is in
+            # (zero rows for the others): numpy's reduction over that axis
+            if dist < keepout[m]:
+                in_keep = True
+                if dist > 0.0:
+                    for i in range(ndim):
+                        directions[j, i] += (x[j, i] - centers[m, i]) / dist
+        if not in_keep:
+            continue
+        steered += 1
+        norm = directions[j, 0] * directions[j, 0]
+        for i in range(1, ndim):
+            norm += directions[j, i] * directions[j, i]
+        norm = math.sqrt(norm)
+        if norm > 0.0:
+            for i in range(ndim):
+                directions[j, i] = directions[j, i] / norm
+        else:
+            # an agent exactly at a centre (or at a symmetric point) leaves along the first axis
+            for i in range(ndim):
+                directions[j, i] = 0.0
+            directions[j, 0] = 1.0
+    return steered
+
+
 @njit(cache=True)
 def pairs_are_apart(x, u, dt, keep):
     """Whether the pair filter of :mod:`~ergocover.control.safety.team` has nothing to do.
@@ -836,6 +1021,75 @@ def pairs_are_apart(x, u, dt, keep):
         top = max(top, s)
     bound = keep + 2.0 * math.sqrt(top) * dt
     return _apart(x, bound * bound * (1.0 + 1e-12))
+
+
+@njit(cache=True)
+def closest_pair(points, n_team, keep, r0, span, slack):
+    """:func:`~ergocover.sim.engine.closest_pair`, compiled: the same search (the radius
+    doubles from ``r0`` until a pair is closer than it, or it exceeds ``span``) on the
+    kernel's cell grid, the same distances (``sqrt`` of the sum of squares in order), so the
+    same result bit for bit.
+
+    Parameters
+    ----------
+    points
+        ``(P, n)``: the ``n_team`` agents of the team first, then parked agents.
+    n_team
+        Agents of the team; two parked agents are not a pair.
+    keep
+        Keep-out distance (``0``: none).
+    r0, span
+        The first search radius and the diameter of the points' bounding box.
+    slack
+        The numpy search's relative slack on ``r^2`` (``PREFILTER_SLACK``).
+
+    Returns
+    -------
+    tuple
+        The smallest distance (``inf`` without a pair) and how many points have a partner
+        closer than ``keep``.
+    """
+    total, n = points.shape
+    r = r0
+    while True:
+        pa, pb = _close_pairs(points, r * r * slack)
+        best = np.inf
+        found = False
+        for k in range(pa.size):
+            a = pa[k]
+            b = pb[k]
+            if a >= n_team and b >= n_team:
+                continue
+            q = (points[a, 0] - points[b, 0]) * (points[a, 0] - points[b, 0])
+            for i in range(1, n):
+                e = points[a, i] - points[b, i]
+                q += e * e
+            d = math.sqrt(q)
+            best = min(best, d)
+            if d < r:
+                found = True
+        if found or r > span:
+            break
+        r *= 2.0
+    below = 0
+    if keep > 0.0 and best < keep:
+        hit = np.zeros(total, dtype=np.bool_)
+        for k in range(pa.size):
+            a = pa[k]
+            b = pb[k]
+            if a >= n_team and b >= n_team:
+                continue
+            q = (points[a, 0] - points[b, 0]) * (points[a, 0] - points[b, 0])
+            for i in range(1, n):
+                e = points[a, i] - points[b, i]
+                q += e * e
+            if math.sqrt(q) < keep:
+                hit[a] = True
+                hit[b] = True
+        for j in range(total):
+            if hit[j]:
+                below += 1
+    return best, below
 
 
 @njit(cache=True)
@@ -1009,6 +1263,8 @@ class NumbaStep:
         metric: Any,
         phi: CompiledPhi,
         guard: bool,
+        radii: FloatArray,
+        exits: NDArray[np.int64],
         pair_keep: float,
         total: NDArray[np.int64],
         pair_stats: NDArray[np.int64],
@@ -1030,7 +1286,13 @@ class NumbaStep:
         phi
             The controller's compiled ``phi`` (its buffers).
         guard
-            Stop before a step whose state is not clear of the keep-out balls and the walls.
+            Run the guard: steer agents in a keep-out margin out (as
+            :func:`~ergocover.control.safety.guard.check_state` decides), and stop before a
+            step with an agent inside an obstacle or outside the walls.
+        radii
+            Obstacle radii ``(M,)``.
+        exits
+            ``(1,)`` agent-steps steered out of a margin, added to.
         pair_keep
             The agents' keep-out distance for the pair filter (``<= 0``: no pair filter): a
             step whose pairs come within the filter's reach runs the compiled filter; a measured
@@ -1092,6 +1354,9 @@ class NumbaStep:
             self.counts,
             total,
             guard,
+            np.ascontiguousarray(radii, dtype=np.float64),
+            np.zeros((self.n_agents, self.ndim)),
+            exits,
             pair_keep,
             float(_tolerances.PAIR_INFLATE),
             int(team._ROUNDS),
@@ -1162,6 +1427,9 @@ def _block_entry(token: int):
         counts,
         total,
         guard,
+        radii,
+        steer_dir,
+        exits,
         pair_keep,
         inflate,
         rounds,
@@ -1185,10 +1453,11 @@ def _block_entry(token: int):
     ):
         """Up to ``steps`` first-order steps with their records; returns ``(steps done, k)``.
 
-        Each step is the per-step path's when its "nothing to do" tests pass (the state is
-        clear of every keep-out ball and the walls, and no measured pair is closer than the
-        keep-out): the same kernel, the same pair filter where pairs come within its reach
-        (the compiled rounds), the same Euler step, the same record. The loop stops *before*
+        Each step is the per-step path's when its "nothing to do" tests pass (no agent is
+        inside an obstacle or outside the walls, and no measured pair is closer than the
+        keep-out): the same kernel, the same guard steering agents out of a margin, the same
+        pair filter where pairs come within its reach (the compiled rounds), the same Euler
+        step, the same record. The loop stops *before*
         a step where a test fails (the caller takes that step on the full path) and *after*
         the record that fills the record window.
         """
@@ -1210,8 +1479,13 @@ def _block_entry(token: int):
                         finite = False
             if not finite:
                 break
-            if guard and not state_is_clear(x, centers, keepout, upper):
-                break
+            steered = 0
+            if guard:
+                # agents in a keep-out margin are steered out, as check_state decides; any
+                # other unsafe state is the full path's
+                steered = margin_exits(x, centers, radii, keepout, upper, steer_dir)
+                if steered < 0:
+                    break
             # measured pairs closer than the keep-out: the per-step path pushes them apart
             if pair_keep > 0.0 and not _apart(x, floor_sq):
                 break
@@ -1250,6 +1524,17 @@ def _block_entry(token: int):
             )
             for c in range(total.shape[0]):
                 total[c] += counts[c]
+            if steered:
+                # FirstOrderController._steer_out: the outward normal at the bound, without the
+                # components that would leave the box
+                speed = u_max * (1.0 - 1e-12)
+                for j in range(n_agents):
+                    if _any_nonzero(steer_dir[j]):  # a steered agent's row is a unit vector
+                        for i in range(ndim):
+                            e = speed * steer_dir[j, i]
+                            end = x[j, i] + e * dt
+                            u[j, i] = 0.0 if (end < 0.0 or end > upper[i]) else e
+                exits[0] += steered
             if pair_keep > 0.0 and not pairs_are_apart(x, u, dt, pair_keep * inflate):
                 # the pair filter, as the per-step path runs it (the same compiled rounds)
                 pair_stats[2] += _team_filter(x, u, dt, pair_keep, inflate, rounds, scale)

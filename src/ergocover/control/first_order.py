@@ -1049,9 +1049,10 @@ class FirstOrderController:
         compiled call (:func:`~ergocover.control._numba._block`), so Python is entered once
         per block. Each step is exactly the step :meth:`step` would take, because the block
         stops *before* any step where the per-step path would do more than the compiled
-        kernel and the compiled pair filter: a measured state inside a margin or outside the
-        box (the guard), a measured pair closer than the keep-out, a non-finite position, or
-        an agent in escape mode. The engine then takes that step with :meth:`step`.
+        kernel, the compiled guard steering agents out of a keep-out margin, and the compiled
+        pair filter: a measured agent inside an obstacle or outside the box, a measured pair
+        closer than the keep-out, a non-finite position, or an agent in escape mode. The
+        engine then takes that step with :meth:`step`.
 
         Parameters
         ----------
@@ -1086,11 +1087,24 @@ class FirstOrderController:
             pair_keep = opts.agent_radius + opts.agent_margin
         total = np.zeros(3, dtype=np.int64)
         pairs = np.zeros(3, dtype=np.int64)
+        exits = np.zeros(1, dtype=np.int64)
         done, k = stepper.run_block(  # type: ignore[attr-defined]
-            x, steps, obs.centers, self.metric, fn, opts is not None, pair_keep, total, pairs, rec
+            x,
+            steps,
+            obs.centers,
+            self.metric,
+            fn,
+            opts is not None,
+            obs.radii,
+            exits,
+            pair_keep,
+            total,
+            pairs,
+            rec,
         )
         st = self.stats
         st.steps += done
+        st.margin_exits += int(exits[0])
         if total.any():
             st.filter_acted += int(total[0])
             st.filter_held += int(total[1])

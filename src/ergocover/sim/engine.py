@@ -30,6 +30,7 @@ from ergocover.control.avoidance import agent_pairs
 from ergocover.control.contract import Observation
 from ergocover.control.dynamics import SingleIntegrator
 from ergocover.control.safety.braking import brake_velocity, braking_distance
+from ergocover.core._tolerances import PREFILTER_SLACK
 from ergocover.core.densities import mu_coefficients
 from ergocover.core.errors import OutputError
 from ergocover.geometry.masking import masked_density
@@ -798,10 +799,12 @@ class Simulation:
         else:
             keep = self.config.agent_keepout
             upper = self.problem.domain.upper
+            # the compiled engine's bookkeeping on its grid (the same numbers)
+            compiled = getattr(self.ctrl, "kernel", None) == "numba"
             per_step = np.empty(n_steps)
             below = 0
             for t in range(n_steps):
-                per_step[t], close = closest_pair(x[t], n_agents, keep, upper)
+                per_step[t], close = closest_pair(x[t], n_agents, keep, upper, compiled)
                 below += close
             if count:
                 self.below_agent += below
@@ -1210,8 +1213,26 @@ class Simulation:
         return Summary.from_dict(out)
 
 
+def _compiled_kernel() -> Any:
+    """The compiled kernels (:mod:`ergocover.control._numba`), or ``None`` without numba."""
+    global _KERNEL
+    if _KERNEL is None:
+        try:
+            from ergocover.control import _numba
+        except ImportError as err:
+            if err.name is None or err.name.split(".")[0] != "numba":
+                raise
+            _KERNEL = False
+        else:
+            _KERNEL = _numba
+    return _KERNEL or None
+
+
+_KERNEL: Any = None
+
+
 def closest_pair(
-    points: FloatArray, n_team: int, keep: float, upper: FloatArray
+    points: FloatArray, n_team: int, keep: float, upper: FloatArray, compiled: bool = False
 ) -> tuple[float, int]:
     """The smallest distance between two points of which one is in the team, by a cell grid.
 
@@ -1226,6 +1247,9 @@ def closest_pair(
         Keep-out distance (``0``: none).
     upper
         The domain's upper corner (sizes the grid).
+    compiled
+        Search on the compiled kernel's grid (:func:`ergocover.control._numba.closest_pair`,
+        the same numbers) when numba imports.
 
     Returns
     -------
@@ -1243,6 +1267,18 @@ def closest_pair(
     span = float(np.sqrt(np.sum((points.max(axis=0) - points.min(axis=0)) ** 2)))
     r = keep if keep > 0 else float(np.prod(np.maximum(upper, 1e-12)) / total) ** (1.0 / n)
     r = max(r, 1e-12)
+    kernel = _compiled_kernel() if compiled else None
+    if kernel is not None:
+        # the same search and distances on the compiled grid: the same numbers, faster
+        best, below = kernel.closest_pair(
+            np.ascontiguousarray(points, dtype=np.float64),
+            n_team,
+            float(keep),
+            r,
+            span,
+            float(PREFILTER_SLACK),
+        )
+        return float(best), int(below)
     while True:
         a, b, _, q = agent_pairs(points, r, upper)
         if n_team < total:
