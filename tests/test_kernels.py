@@ -61,6 +61,14 @@ def test_numba_matches_numpy_fig3() -> None:
     _compare(a, b, problem.initial_positions.copy(), 400)
 
 
+def test_numba_matches_numpy_one_agent() -> None:
+    # one agent takes the kernel's one-pass harmonic sums instead of the BLAS products
+    pytest.importorskip("numba")
+    problem = prepare("paper-fig3", ["agents.positions=[[0.35, 0.70]]"])
+    a, b = _pair(_first_order(problem))
+    _compare(a, b, problem.initial_positions.copy(), 400)
+
+
 @pytest.mark.parametrize(
     "avoidance",
     [

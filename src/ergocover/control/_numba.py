@@ -1,26 +1,33 @@
-"""The compiled backend of the first-order step (the optional ``fast`` extra, numba).
+"""The compiled backend of the first-order step (numba).
 
 It compiles the *same* primitive functions the numpy step calls, not copies of them: the
-spectral sums (:func:`~ergocover.core.basis.spectral_update`), the bumps
-(:func:`~ergocover.geometry.bumps.bump_alpha`), the unit field and the head-on tangent
+bumps (:func:`~ergocover.geometry.bumps.bump_alpha`), the unit field and the head-on tangent
 (:mod:`ergocover.geometry.fields`), the ergodic direction, the normalisation with its fallback
 (:mod:`ergocover.control.avoidance`), the bound of eq. 24, the walls and the safety filter
-(:mod:`ergocover.control.safety.static`) and phi (:func:`~ergocover.core.metric.phi_value`).
-Numpy runs them on whole batches; here they run inside compiled loops over the agents, on one
-agent at a time or on chunks of (agent, obstacle) and (agent, agent) pairs, which removes the
-per-call overhead of numpy on small arrays. The code of its own is those loops (:func:`_avoid`,
-:func:`_blend`: the pairs within an influence radius, other agents found by a counting-sort
-cell grid in linear time, :func:`_grid`), the raw cosine tables (:func:`tables`, by the
-angle-addition recurrence), the harmonic sums as BLAS products (:func:`spectral2`), the
-compiled engine loop (``_block``), the first-order pair filter's rounds (the numpy filter's,
-bit for bit), and compiled implementations of the few array helpers of
-:mod:`ergocover.core._linalg` that numba lacks or compiles slowly.
+(:mod:`ergocover.control.safety.static`), and the pair filter's contact fractions. Numpy runs
+them on whole batches; here they run on the whole team (directions, bound, walls), on one
+agent at a time (the filter near a ball) or on chunks of (agent, obstacle) and (agent, agent)
+pairs (the blend), which removes the per-call overhead of numpy on small arrays.
+
+The code of its own:
+
+* the loops (:func:`_avoid`, :func:`_blend`: the pairs within an influence radius, other
+  agents found by a counting-sort cell grid in linear time, :func:`_grid`, :func:`_pair_scan`);
+* the raw cosine tables (:func:`tables`, by the angle-addition recurrence) and the harmonic
+  sums (eq. 5, 16) as BLAS products (:func:`spectral2`), or in one pass for one agent;
+* phi (eq. 2) in one pass (:func:`_phi_sum`);
+* the compiled engine loop (``_block``) with the guard's margin exits (:func:`margin_exits`,
+  ``check_state``'s decisions bit for bit), the first-order pair filter's rounds (the numpy
+  filter's, bit for bit) and the engine's closest pair (:func:`closest_pair`);
+* compiled implementations of the few array helpers of :mod:`ergocover.core._linalg` that
+  numba lacks or compiles slowly.
+
 The two backends agree per step to rounding (about 1e-13 on the figure-3 scenario). The same
 source serves 2-D and 3-D (numba compiles it once per dimension).
 
 This is the only module that imports numba. :mod:`ergocover.control.first_order` imports it
-only when the kernel is requested, so numba stays optional (without it, asking for the kernel
-raises a :class:`~ergocover.core.errors.ConfigurationError` naming the extra). Compiled code is
+only when the kernel is requested, so ``import ergocover`` works without numba (asking for the
+kernel then raises a :class:`~ergocover.core.errors.ConfigurationError`). Compiled code is
 cached on disk.
 
 The kernel changes no controller state: :meth:`NumbaStep.step` updates the caller's trajectory
@@ -46,7 +53,7 @@ from numpy.typing import NDArray
 from ergocover.control import avoidance
 from ergocover.control.avoidance import AvoidanceOptions
 from ergocover.control.safety import static, team
-from ergocover.core import _linalg, _tolerances, metric
+from ergocover.core import _linalg, _tolerances
 from ergocover.core.basis import FourierBasis
 from ergocover.geometry import bumps, fields
 
@@ -306,7 +313,6 @@ PRIMITIVES = (
     static.clip_to_bound,
     static.first_contact,
     static.filter_near,
-    metric.phi_value,
 )
 for _fn in PRIMITIVES:
     register_jitable(_fn)
@@ -348,6 +354,34 @@ def tables(x, omega1, cos_t, sin_t):
 
 
 @njit(cache=True, fastmath=_FAST)
+def _spectral2_one(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work):
+    """:func:`spectral2` for one agent: ``S``, ``G`` and both contractions in one pass over the
+    modes (``G`` is not stored). The same sums in another order (agrees to rounding)."""
+    m = cos_t.shape[2]
+    u1 = work[0, 0]
+    u2 = work[1, 0]
+    for i in range(m):
+        u1[i] = a[1, i] * cos_t[1, 0, i]
+        u2[i] = fd[1, i] * sin_t[1, 0, i]
+    bx = 0.0
+    by = 0.0
+    for ia in range(m):
+        ca = cos_t[0, 0, ia] * a[0, ia] * dt
+        s1 = 0.0
+        s2 = 0.0
+        for ib in range(m):
+            s = traj[ia, ib] + ca * u1[ib]
+            traj[ia, ib] = s
+            gv = lam[ia, ib] * (s - agent_time * mu[ia, ib])
+            s1 += u1[ib] * gv
+            s2 += u2[ib] * gv
+        bx += fd[0, ia] * sin_t[0, 0, ia] * s1
+        by += a[0, ia] * cos_t[0, 0, ia] * s2
+    b[0, 0] = bx
+    b[0, 1] = by
+
+
+@njit(cache=True, fastmath=_FAST)
 def spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work):
     """Eq. 5 and 16 in 2-D: add this step to ``S_k`` and return every ``B_j`` in ``b``.
 
@@ -355,10 +389,14 @@ def spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, wor
     step adds ``dt (C^a)^T C^b`` (times ``a_1``) to ``S``; with ``G = Lambda (S - A mu)``,
     ``B_j = (fd_0 sin_0 . (G U1_j), a_0 cos_0 . (G U2_j))``, ``U1 = a_1 cos_1``,
     ``U2 = fd_1 sin_1``. The three products are BLAS matrix products (``work`` holds the
-    ``(4, N, m)`` rows), faster than loops from 4 agents up.
+    ``(4, N, m)`` rows), faster than loops from 4 agents up; one agent takes
+    :func:`_spectral2_one` (no BLAS call to pay for).
     """
     n_agents = cos_t.shape[1]
     m = cos_t.shape[2]
+    if n_agents == 1:
+        _spectral2_one(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work)
+        return
     w1 = work[0]
     w2 = work[1]
     t1 = work[2]
@@ -789,6 +827,39 @@ def _avoid(
             u[j] = 0.0
 
 
+@register_jitable
+def _phi_sum(trajectory_sum, agent_time, mu, lambdas_flat):
+    """``sum_k Lambda_k (S_k / A - mu_k)^2`` (eq. 2) in one pass: ``1 / A`` multiplied, not
+    divided per mode, and four interleaved partial sums added at the end in a fixed order
+    (the same bits wherever it is compiled; no reassociation). Twice as fast as the compiled
+    :func:`~ergocover.core.metric.phi_value`, which it equals to rounding."""
+    s = trajectory_sum.reshape(-1)
+    m = mu.reshape(-1)
+    lam = lambdas_flat
+    size = s.size
+    inv = 1.0 / agent_time
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    k = 0
+    while k + 4 <= size:
+        e0 = s[k] * inv - m[k]
+        e1 = s[k + 1] * inv - m[k + 1]
+        e2 = s[k + 2] * inv - m[k + 2]
+        e3 = s[k + 3] * inv - m[k + 3]
+        a0 += lam[k] * (e0 * e0)
+        a1 += lam[k + 1] * (e1 * e1)
+        a2 += lam[k + 2] * (e2 * e2)
+        a3 += lam[k + 3] * (e3 * e3)
+        k += 4
+    while k < size:
+        e0 = s[k] * inv - m[k]
+        a0 += lam[k] * (e0 * e0)
+        k += 1
+    return (a0 + a1) + (a2 + a3)
+
+
 def _entry_points(token: int):
     """The cached entry points; ``token`` keys the cache by the sources they compile."""
 
@@ -853,10 +924,11 @@ def _entry_points(token: int):
         )
 
     def phi(trajectory_sum, agent_time, mu, lambdas_flat, buf):
-        """:func:`~ergocover.core.metric.phi_value`, compiled."""
+        """:func:`~ergocover.core.metric.phi_value`, compiled: :func:`_phi_sum` (``buf``
+        unused)."""
         if token < 0:  # never; see _sources_hash
             return np.nan
-        return metric.phi_value(trajectory_sum, agent_time, mu, lambdas_flat, buf)
+        return _phi_sum(trajectory_sum, agent_time, mu, lambdas_flat)
 
     jit = numba.njit(cache=True)
     return jit(step), jit(phi)
