@@ -120,6 +120,33 @@ def test_numba_moving_obstacle_centres() -> None:
         x = x + ua * a.dt
 
 
+@pytest.mark.parametrize("name", ["paper-dynamic", "dynamic-random"])
+def test_numba_matches_numpy_among_moving_obstacles(name: str) -> None:
+    # the compiled law, then the moving-obstacle filter (or the compiled test that it has
+    # nothing to do): the same controls to rounding, the same counts
+    pytest.importorskip("numba")
+    problem = prepare(name)
+    a, b = _pair(_first_order(problem))
+    motion = problem.motion
+    assert motion is not None and motion.moving
+    x = problem.initial_positions.copy()
+    dt = a.dt
+    until = 20_000
+    for i in range(20_000):
+        if a.stats.filter_acted and until == 20_000:
+            until = i + 100  # a hundred steps past the filter's first act
+        if i == until:
+            break
+        now, nxt = motion.centers(i * dt), motion.centers((i + 1) * dt)
+        ua = a.step(positions=x, obstacle_centers=now, next_obstacle_centers=nxt)
+        ub = b.step(positions=x, obstacle_centers=now, next_obstacle_centers=nxt)
+        np.testing.assert_allclose(ub, ua, rtol=0, atol=1e-10)
+        assert b.phi == pytest.approx(a.phi, rel=1e-10, abs=1e-14)
+        x = x + ua * dt
+    assert a.stats == b.stats
+    assert a.stats.filter_acted > 0  # the filter's own path ran too
+
+
 @given(
     seed=st.integers(0, 2**32 - 1),
     n_agents=st.integers(1, 40),

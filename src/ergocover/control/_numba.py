@@ -794,8 +794,13 @@ def _avoid(
             counts[2] += 1
         if vanish[j]:
             counts[2] += 1
-    v = static.reflect(x, static.clip_to_bound(u_max * dirs, u_max), dt, upper)
-    if not (use_avoid and safety):
+    bounded = static.clip_to_bound(u_max * dirs, u_max)
+    if safety == 0:
+        # among moving obstacles the controller filters the bounded control itself
+        u[:] = bounded
+        return
+    v = static.reflect(x, bounded, dt, upper)
+    if not (use_avoid and safety == 2):
         u[:] = v
         return
     for j in range(n_agents):
@@ -1065,6 +1070,51 @@ def margin_exits(x, centers, radii, keepout, upper, directions):
 
 
 @njit(cache=True)
+def moving_is_clear(x, u, dt, upper, centers_next, keepout, v):
+    """Whether :func:`~ergocover.control.safety.moving.filter_step_moving` keeps every step.
+
+    Parameters
+    ----------
+    x, u
+        ``(N, n)`` positions and bounded controls.
+    dt
+        Step length.
+    upper
+        Upper corner of the domain.
+    centers_next, keepout
+        ``(M, n)`` obstacle centres one step later and ``(M,)`` keep-out radii.
+    v
+        ``(N, n)``: receives the controls reflected at the walls (the filter's first step,
+        the same primitive, so the same bits).
+
+    Returns
+    -------
+    bool
+        ``True`` when every reflected step ends in the box and clear of every keep-out ball
+        at ``t + dt`` by more than ``1e-12`` (relative), so the filter returns ``v`` as it
+        is; ``False``: run the filter.
+    """
+    v[:] = static.reflect(x, u, dt, upper)
+    n_agents, ndim = x.shape
+    n_obs = centers_next.shape[0]
+    if n_obs == 0:
+        return True
+    for j in range(n_agents):
+        for i in range(ndim):
+            e = x[j, i] + v[j, i] * dt
+            if not (e >= 0.0 and e <= upper[i]):
+                return False
+        for m in range(n_obs):
+            d2 = 0.0
+            for i in range(ndim):
+                e = x[j, i] + v[j, i] * dt - centers_next[m, i]
+                d2 += e * e
+            if not math.sqrt(d2) - keepout[m] > 1e-12 * keepout[m]:
+                return False
+    return True
+
+
+@njit(cache=True)
 def pairs_are_apart(x, u, dt, keep):
     """Whether the pair filter of :mod:`~ergocover.control.safety.team` has nothing to do.
 
@@ -1246,7 +1296,9 @@ class NumbaStep:
         self.u_max = float(u_max)
         self.use_avoid = avoidance is not None
         self.inter = bool(avoidance is not None and avoidance.inter_agent)
-        self.safety = bool(avoidance is not None and avoidance.safety_filter)
+        # 2: the walls and the static filter; 1: the walls only (no filter, or no avoidance);
+        # 0 (a step's choice): neither, the bounded control for the moving-obstacle filter
+        self.safety = 2 if avoidance is not None and avoidance.safety_filter else 1
         self.code = bumps.BUMP_CODES[avoidance.bump] if avoidance is not None else 0
         self.keepout = np.ascontiguousarray(keepout, dtype=np.float64)
         self.outer_sq = np.ascontiguousarray(outer_sq, dtype=np.float64)
@@ -1265,6 +1317,7 @@ class NumbaStep:
         trajectory_sum: FloatArray,
         mu: FloatArray,
         agent_time: float,
+        filtered: bool = True,
     ) -> tuple[FloatArray, NDArray[np.int64]]:
         """One step from validated positions ``x`` and the current obstacle centres.
 
@@ -1280,6 +1333,9 @@ class NumbaStep:
             Target coefficients.
         agent_time
             Agent-time after this step.
+        filtered
+            ``False``: return the bounded control of eq. 24 before the walls and the static
+            filter (the caller filters it, as among moving obstacles).
 
         Returns
         -------
@@ -1317,7 +1373,7 @@ class NumbaStep:
             self.inter,
             self.code,
             self.use_avoid,
-            self.safety,
+            self.safety if filtered else 0,
             self.u_max,
             self.upper,
             self.keepout,

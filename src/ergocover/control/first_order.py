@@ -819,7 +819,15 @@ class FirstOrderController:
         """The law without the static filter, then the moving-obstacle (and shape) filter."""
         from ergocover.control.safety.moving import filter_step_moving
 
-        u = self._step_numpy(x, centers, geo, static_filter=False, world=world)
+        if self.kernel == "numba" and world is None:
+            u = self._step_numba(x, centers, geo, filtered=False)
+            v = np.empty_like(u)
+            upper = self.basis.domain.upper
+            kernel = _import_numba_kernel()
+            if kernel.moving_is_clear(x, u, self.dt, upper, centers_next, geo.keepout, v):
+                return v  # what the filter returns when every step is clear
+        else:
+            u = self._step_numpy(x, centers, geo, static_filter=False, world=world)
         res = filter_step_moving(
             x, u, self.dt, self.basis.domain, centers, centers_next, geo.keepout, self.u_max
         )
@@ -1134,7 +1142,9 @@ class FirstOrderController:
             self._compiled = stepper
         return stepper
 
-    def _step_numba(self, x: FloatArray, centers: FloatArray, geo: _Geometry) -> FloatArray:
+    def _step_numba(
+        self, x: FloatArray, centers: FloatArray, geo: _Geometry, filtered: bool = True
+    ) -> FloatArray:
         n_agents = x.shape[0]
         stepper = self._stepper(n_agents, geo)
         # the kernel adds to the trajectory sums in place and returns its counts; the
@@ -1143,7 +1153,7 @@ class FirstOrderController:
         metric.agent_time += n_agents * self.dt
         metric.time += self.dt
         u, counts = stepper.step(  # type: ignore[attr-defined]
-            x, centers, metric.trajectory_sum, metric.mu, metric.agent_time
+            x, centers, metric.trajectory_sum, metric.mu, metric.agent_time, filtered
         )
         st = self.stats
         st.steps += 1
