@@ -399,3 +399,96 @@ def test_compiled_directions_of_a_team_with_vanishing_rows() -> None:
     for a, e in zip(got, (p, zero, d, vanish), strict=True):
         np.testing.assert_array_equal(a, e)
     assert zero.sum() == 2 and vanish.sum() == 4
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(1, 60),
+    st.sampled_from([2, 3]),
+    st.floats(0.0, 0.1),
+    st.floats(0.0, 20.0),
+    st.integers(0, 2**16),
+)
+def test_numpy_quick_pair_test_is_the_compiled_one(
+    n_points: int, ndim: int, keep: float, speed: float, seed: int
+) -> None:
+    k = pytest.importorskip("ergocover.control._numba")
+    from ergocover.control.safety.team import pairs_are_apart
+
+    rng = np.random.default_rng(seed)
+    x = rng.random((n_points, ndim))
+    u = rng.standard_normal((n_points, ndim)) * speed
+    got = pairs_are_apart(x, u, 1e-3, keep)
+    if n_points > 48:
+        assert got is False  # large teams: the filter's grid decides
+    else:
+        assert got == k.pairs_are_apart(x, u, 1e-3, keep)
+
+
+@pytest.mark.parametrize(
+    ("name", "overrides"),
+    [
+        ("paper-fig3", ["simulation.duration=0.5"]),  # a small team: all pairs per step
+        ("paper-dynamic", ["simulation.duration=0.5"]),  # moving centres per step
+        ("agent-failure", []),  # parked agents in the pairs
+        ("swarm-32", ["simulation.duration=0.3", "agents.count=40"]),  # the grid per step
+    ],
+)
+def test_compiled_bookkeeping_counts_as_numpy_does(name: str, overrides: list[str]) -> None:
+    pytest.importorskip("numba")
+    from ergocover.sim.engine import Simulation
+
+    runs = []
+    for compiled in (True, False):
+        sim = Simulation(prepare(name, ["simulation.engine=numba", *overrides]))
+        assert sim._kernel is not None
+        if not compiled:
+            sim._kernel = None  # the numpy bookkeeping on the same run
+        assert sim.run()
+        runs.append(sim)
+    fast, slow = runs
+    ra, rb = fast.result(), slow.result()
+    for key in ("clearance", "agent_distance"):
+        np.testing.assert_allclose(ra.arrays()[key], rb.arrays()[key], rtol=1e-12, atol=1e-15)
+    for key in (
+        "samples_inside_obstacles",
+        "samples_outside_domain",
+        "samples_below_agent_keepout",
+    ):
+        assert ra.summary.__dict__[key] == rb.summary.__dict__[key], key
+    for key in ("min_clearance", "min_agent_distance"):
+        assert ra.summary.__dict__[key] == pytest.approx(rb.summary.__dict__[key], rel=1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    st.integers(1, 12),
+    st.integers(1, 40),
+    st.integers(0, 5),
+    st.sampled_from([2, 3]),
+    st.booleans(),
+    st.integers(0, 2**16),
+)
+def test_compiled_block_checks_against_brute_force(
+    n_steps: int, n_team: int, n_parked: int, ndim: int, moving: bool, seed: int
+) -> None:
+    k = pytest.importorskip("ergocover.control._numba")
+    rng = np.random.default_rng(seed)
+    x = rng.random((n_steps, n_team + n_parked, ndim))
+    centers = rng.random((n_steps if moving else 1, 3, ndim))
+    radii = rng.uniform(0.05, 0.3, 3)  # some samples inside
+    per, inside = k.block_clearance(np.ascontiguousarray(x[:, :n_team]), centers, radii)
+    d = np.sqrt(((x[:, :n_team, None, :] - centers[:, None]) ** 2).sum(-1))  # (T, N, M)
+    np.testing.assert_allclose(per, (d - radii).min(axis=(1, 2)), rtol=0, atol=1e-15)
+    assert inside == int((d < radii).any(axis=2).sum())
+    if n_team + n_parked < 2:
+        return
+    keep = 0.15
+    per, below = k.block_agent_distances(x, n_team, keep)
+    pd = np.sqrt(((x[:, :, None, :] - x[:, None, :, :]) ** 2).sum(-1))
+    idx = np.arange(n_team + n_parked)
+    pd[:, idx, idx] = np.inf
+    pd[:, n_team:, n_team:] = np.inf  # two parked agents are not a pair
+    nearest = pd.min(axis=2)
+    np.testing.assert_allclose(per, nearest.min(axis=1), rtol=0, atol=1e-15)
+    assert below == int((nearest < keep).sum())

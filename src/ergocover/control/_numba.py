@@ -1215,6 +1215,90 @@ def closest_pair(points, n_team, keep, r0, span, slack):
 
 
 @njit(cache=True)
+def block_clearance(x, centers, radii):
+    """The engine's obstacle bookkeeping of a block of steps, compiled.
+
+    Parameters
+    ----------
+    x
+        ``(T, N, n)`` positions of ``T`` steps.
+    centers
+        ``(T, M, n)`` or ``(1, M, n)`` obstacle centres.
+    radii
+        ``(M,)`` obstacle radii.
+
+    Returns
+    -------
+    tuple
+        Per step the smallest ``|x_j - c_m| - r_m`` ``(T,)``, and the samples (agent-steps)
+        with ``|x_j - c_m|^2 < r_m^2`` for some obstacle.
+    """
+    n_steps, n_agents, ndim = x.shape
+    n_obs = radii.shape[0]
+    per = np.full(n_steps, np.inf)
+    near2 = np.empty(n_obs)
+    inside = 0
+    for t in range(n_steps):
+        c = centers[t] if centers.shape[0] > 1 else centers[0]
+        near2[:] = np.inf
+        for j in range(n_agents):
+            hit = False
+            for m in range(n_obs):
+                d2 = (x[t, j, 0] - c[m, 0]) * (x[t, j, 0] - c[m, 0])
+                for i in range(1, ndim):
+                    e = x[t, j, i] - c[m, i]
+                    d2 += e * e
+                near2[m] = min(near2[m], d2)
+                if d2 < radii[m] * radii[m]:
+                    hit = True
+            if hit:
+                inside += 1
+        for m in range(n_obs):
+            per[t] = min(per[t], math.sqrt(near2[m]) - radii[m])
+    return per, inside
+
+
+@njit(cache=True)
+def block_agent_distances(x, n_team, keep):
+    """The engine's pair bookkeeping of a block of steps for a small team, compiled.
+
+    Parameters
+    ----------
+    x
+        ``(T, P, n)``: the ``n_team`` agents of the team first, then parked agents.
+    n_team
+        Agents of the team; two parked agents are not a pair.
+    keep
+        Keep-out distance (``0``: none).
+
+    Returns
+    -------
+    tuple
+        Per step the smallest distance between two points ``(T,)``, and the point-steps whose
+        nearest partner is closer than ``keep``.
+    """
+    n_steps, total, ndim = x.shape
+    per = np.full(n_steps, np.inf)
+    below = 0
+    for t in range(n_steps):
+        for a in range(total):
+            best = np.inf
+            for b in range(total):
+                if b == a or (a >= n_team and b >= n_team):
+                    continue
+                d2 = (x[t, a, 0] - x[t, b, 0]) * (x[t, a, 0] - x[t, b, 0])
+                for i in range(1, ndim):
+                    e = x[t, a, i] - x[t, b, i]
+                    d2 += e * e
+                best = min(best, d2)
+            d = math.sqrt(best)
+            per[t] = min(per[t], d)
+            if keep > 0.0 and d < keep:
+                below += 1
+    return per, below
+
+
+@njit(cache=True)
 def _apart(x, bound_sq):
     """Whether every pair of rows of ``x`` is at least ``sqrt(bound_sq)`` apart (cell grid)."""
     if x.shape[0] < 2:

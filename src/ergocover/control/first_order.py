@@ -54,6 +54,7 @@ from ergocover.control.safety.team import (
     away_directions,
     close_pairs,
     first_order_team_filter,
+    pairs_are_apart,
 )
 from ergocover.core._linalg import count_true, dot_last
 from ergocover.core._tolerances import PAIR_INFLATE, PREFILTER_SLACK
@@ -438,9 +439,8 @@ class FirstOrderController:
             and opts.safety_filter
             and opts.inter_agent
             and not (
-                quick is not None
-                and (parked is None or not parked.size)
-                and quick.pairs_are_apart(
+                (parked is None or not parked.size)
+                and (pairs_are_apart if quick is None else quick.pairs_are_apart)(
                     x, u, self.dt, (opts.agent_radius + opts.agent_margin) * PAIR_INFLATE
                 )
             )
@@ -463,7 +463,8 @@ class FirstOrderController:
         # the filters keep PAIR_INFLATE * D; rounding of a measurement may lose a little of it
         floor = keep * (1.0 - 1e-9)
         no_parked = parked is None or not parked.size
-        if quick is not None and no_parked and quick.pairs_are_apart(x, x * 0.0, self.dt, floor):
+        apart = pairs_are_apart if quick is None else quick.pairs_are_apart
+        if no_parked and apart(x, x * 0.0, self.dt, floor):
             return None
         a, b, d = close_pairs(x, floor, self.basis.domain.upper, parked)
         if a.size == 0:

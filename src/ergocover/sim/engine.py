@@ -205,6 +205,9 @@ class Simulation:
         self.dt = cfg.dt
         self.steps = cfg.steps
         self.ctrl = problem.controller
+        # the compiled engine keeps its safety bookkeeping in compiled code too (the same
+        # checks, the same numbers to rounding); the numpy engine stays numpy
+        self._kernel = _compiled_kernel() if getattr(self.ctrl, "kernel", None) == "numba" else None
         # whether the dynamics has a velocity state of its own (recorded, speed-checked)
         self.second = problem.dynamics.has_velocity
         self.every = cfg.record_every
@@ -789,6 +792,14 @@ class Simulation:
         if parked is not None:
             x = np.concatenate([x, np.broadcast_to(parked, (n_steps, *parked.shape))], axis=1)
         total = n_agents + n_parked
+        kernel = self._kernel
+        if total <= 32 and kernel is not None:
+            per_step, below = kernel.block_agent_distances(
+                np.ascontiguousarray(x, dtype=np.float64), n_agents, self.config.agent_keepout
+            )
+            if count and below:
+                self.below_agent += int(below)
+            return np.asarray(per_step)
         if total <= 32:
             diff = x[:, :, None, :] - x[:, None, :, :]
             d2 = np.einsum("tabi,tabi->tab", diff, diff)
@@ -800,7 +811,7 @@ class Simulation:
             keep = self.config.agent_keepout
             upper = self.problem.domain.upper
             # the compiled engine's bookkeeping on its grid (the same numbers)
-            compiled = getattr(self.ctrl, "kernel", None) == "numba"
+            compiled = kernel is not None
             per_step = np.empty(n_steps)
             below = 0
             for t in range(n_steps):
@@ -843,7 +854,18 @@ class Simulation:
         out = (x < 0.0) | (x > upper)
         if out.any():
             self.outside += int(out.any(axis=2).sum())
-        if radii.size and x.shape[1]:
+        kernel = self._kernel
+        if radii.size and x.shape[1] and kernel is not None:
+            per_step, inside = kernel.block_clearance(
+                np.ascontiguousarray(x, dtype=np.float64),
+                np.ascontiguousarray(centers, dtype=np.float64),
+                np.ascontiguousarray(radii, dtype=np.float64),
+            )
+            self.min_clear = min(self.min_clear, float(per_step.min()))
+            if per_step.min() < 0:
+                self.inside += int(inside)
+            self._last_block_clearance = per_step
+        elif radii.size and x.shape[1]:
             # (T, N, M, n) offsets in slices of agents: memory bounded for large teams (the
             # minimum over agents does not depend on the slicing)
             n_steps, n_agents = x.shape[:2]

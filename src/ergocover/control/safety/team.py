@@ -144,6 +144,40 @@ def _all_pairs(n_points: int) -> tuple[IntArray, IntArray]:
     return a.astype(np.intp), b.astype(np.intp)
 
 
+def pairs_are_apart(positions: FloatArray, controls: FloatArray, dt: float, keep: float) -> bool:
+    """Whether the pair filter has nothing to do: every pair at least ``keep + 2 max |u| dt``.
+
+    The numpy twin of the compiled test (:func:`ergocover.control._numba.pairs_are_apart`)
+    for small teams (up to :data:`_DENSE` agents: every pair at once). Such a pair cannot be a
+    candidate of :func:`first_order_team_filter`, so skipping the filter changes nothing.
+
+    Parameters
+    ----------
+    positions, controls
+        ``(N, n)`` positions and velocities for a step of ``dt``.
+    dt
+        Step length.
+    keep
+        The filter's (inflated) keep-out distance.
+
+    Returns
+    -------
+    bool
+        ``True`` when every pair is that far apart; ``False`` when some pair is not, and for
+        larger teams (the caller runs the filter, whose cell grid finds the candidates).
+    """
+    n_points = positions.shape[0]
+    if n_points < 2:
+        return True
+    if n_points > _DENSE:
+        return False
+    a, b = _all_pairs(n_points)
+    r = positions[a] - positions[b]
+    top = float(np.sqrt(dot_last(controls, controls).max()))
+    bound = keep + 2.0 * top * dt
+    return bool(dot_last(r, r).min() >= bound * bound * (1.0 + 1e-12))
+
+
 def _candidate_pairs(
     points: FloatArray, reach: FloatArray, keep: float, upper: FloatArray, n_moving: int
 ) -> tuple[IntArray, IntArray, FloatArray]:
