@@ -102,6 +102,36 @@ def test_unknown_scenario_name(tmp_path: Path) -> None:
     assert "not a built-in scenario" in r.stderr and "paper-fig3" in r.stderr
 
 
+def test_run_reports_the_closest_agents_and_warns_below_the_keepout(tmp_path: Path) -> None:
+    # the documented exception among moving obstacles (counted pair conflicts) is printed
+    r = run_cli(
+        "run",
+        "paper-dynamic",
+        "--seed",
+        "3",
+        "--no-plots",
+        "--set",
+        "agents.positions=null",
+        "--set",
+        "agents.count=60",
+        "--set",
+        "simulation.duration=1.5",
+        "--set",
+        "simulation.engine=numba",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "out" / "paper-dynamic" / "summary.json").read_text())
+    closest = summary["min_agent_distance"]
+    assert f"closest agents={closest:.4f}" in r.stdout
+    below = summary["samples_below_agent_keepout"]
+    assert below > 0 and summary["pair_conflicts"] > 0
+    assert f"warning: {below} agent-steps closer than the agents' keep-out distance" in r.stderr
+    # a run without such samples prints no warning
+    r = run_cli("run", "paper-fig3", "--no-plots", "--set", "simulation.duration=0.3", cwd=tmp_path)
+    assert r.returncode == 0 and "closest agents=" in r.stdout and "warning:" not in r.stderr
+
+
 def test_run_help_is_complete(tmp_path: Path) -> None:
     r = run_cli("run", "--help", cwd=tmp_path)
     for flag in ("--out", "--seed", "--set", "--quiet", "--force"):

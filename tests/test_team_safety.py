@@ -24,7 +24,7 @@ from ergocover.control.safety.team import (
     second_order_team_filter,
     segment_distance,
 )
-from ergocover.core.errors import ScenarioError
+from ergocover.core.errors import ScenarioError, UnsafeStateWarning
 from ergocover.io.build import build_problem
 from ergocover.io.loading import load_scenario, scenario_from_dict
 from ergocover.sim.engine import simulate
@@ -942,3 +942,39 @@ def test_swarm_scenarios_are_safe(name: str, engine: str) -> None:
     assert_team_safe(res, s.avoidance.team_keepout, bound, np.asarray(s.domain.lengths))
     if SLOW or name == "swarm-32":
         assert res.summary["pair_filter_acted"] > 0  # the swarm is dense enough to need it
+
+
+@pytest.mark.parametrize(
+    ("name", "seed", "engine"),
+    [("paper-dynamic", 3, "numba"), ("dynamic-random", 1, "numpy")],
+)
+def test_known_case_crowds_among_moving_obstacles_keep_the_obstacle_margin(
+    name: str, seed: int, engine: str
+) -> None:
+    # found by a fresh-clone trial: 60 agents among moving obstacles. Agents pushed apart
+    # (closer than the keep-out) took a static filter's step against the next centres, and
+    # the pair filter then shortened other agents' steps without asking where the obstacles
+    # would be: an agent ended 0.0008 inside a keep-out ball (clearance 0.0077-0.0092
+    # against a margin of 0.01). Obstacle safety is never traded for a pair.
+    pytest.importorskip("numba")
+    from ergocover.api import prepare
+
+    with pytest.warns(UnsafeStateWarning):  # a counted pair conflict: agents pushed apart
+        problem = prepare(
+            name,
+            [
+                "agents.positions=null",
+                "agents.count=60",
+                "simulation.duration=1.5",
+                f"simulation.seed={seed}",
+                f"simulation.engine={engine}",
+            ],
+        )
+        result = simulate(problem)
+    s = result.summary
+    assert s.samples_inside_obstacles == 0
+    assert s.samples_outside_domain == 0
+    margin = float(problem.obstacles.margins.min())
+    assert s.min_clearance is not None and s.min_clearance >= margin * (1 - 1e-9)
+    # what is left between agents is counted (the documented exception), never silent
+    assert s.samples_below_agent_keepout == 0 or s.pair_conflicts > 0

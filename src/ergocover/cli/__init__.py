@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 import warnings
@@ -341,12 +342,27 @@ def run(
     if not quiet:
         clear = s["min_clearance"]
         partial = "" if s.complete else f" PARTIAL ({s.steps_completed} of {s.steps_planned} steps)"
+        closest = s["min_agent_distance"]
+        agents = (
+            ""
+            if closest is None or not math.isfinite(float(closest))
+            else f"  closest agents={closest:.4f}"
+        )
         typer.echo(
             f"{name}{partial}: phi(T)={s['phi_final']:.3e}  min clearance="
             f"{'n/a' if clear is None else f'{clear:.4f}'}  inside obstacles="
-            f"{s['samples_inside_obstacles']}  filter={s['safety_filter_acted']}  "
+            f"{s['samples_inside_obstacles']}{agents}  filter={s['safety_filter_acted']}  "
             f"wall={s['wall_time_s']:.2f}s  -> {folder}"
         )
+        below = s["samples_below_agent_keepout"]
+        if below:
+            # the documented exception among moving obstacles (docs/method.md): never silent
+            typer.echo(
+                f"warning: {below} agent-steps closer than the agents' keep-out distance "
+                f"(closest {closest:.4g}; pair conflicts the filter could not resolve: "
+                f"{s['pair_conflicts']}); see 'Agents' in docs/method.md",
+                err=True,
+            )
     if not s["complete"]:
         typer.echo(
             f"interrupted after {s['steps_completed']} steps; partial result in {folder}; "

@@ -518,11 +518,24 @@ class FirstOrderController:
         v = away * (self.u_max * (1.0 - 1e-12))
         leaving = outside_walls(x[agents] + v * self.dt, self.basis.domain.upper)
         v = np.where(leaving, 0.0, v)
-        if geo.keepout.size:
-            # moving obstacles: kept clear of where they will be at the end of the step
-            ahead = centers if c_next is None else c_next
+        if geo.keepout.size and c_next is None:
             v = filter_velocities(
-                x[agents], v, self.dt, self.basis.domain.upper, ahead, geo.keepout
+                x[agents], v, self.dt, self.basis.domain.upper, centers, geo.keepout
+            ).velocities
+        elif c_next is not None and geo.keepout.size:
+            # moving obstacles: clear of where they will be at the end of the step, by the
+            # moving filter (a static filter would let an agent wait where an obstacle arrives)
+            from ergocover.control.safety.moving import filter_step_moving
+
+            v = filter_step_moving(
+                x[agents],
+                v,
+                self.dt,
+                self.basis.domain,
+                centers,
+                c_next,
+                geo.keepout,
+                self.u_max,
             ).velocities
         if world is not None:
             v = self._shape_filter(x[agents], v, centers, geo.keepout, c_next, world)
@@ -533,6 +546,10 @@ class FirstOrderController:
         res = first_order_team_filter(
             x, out, self.dt, keep, self.basis.domain.upper, parked, locked
         )
+        if c_next is not None and res.acted.any() and geo.keepout.size:
+            # a step the pair filter shortened may end where a moving obstacle will be: the same
+            # resolution as the pair filter's own, with the separating agents kept locked
+            res = self._team_among_moving(x, out, res, parked, centers, c_next, geo, locked)
         st = self.stats
         st.pair_acted += int(res.acted.sum())
         st.pair_held += int(res.held.sum())
@@ -625,6 +642,7 @@ class FirstOrderController:
         centers: FloatArray,
         c_next: FloatArray,
         geo: _Geometry,
+        locked_at_start: NDArray[np.bool_] | None = None,
     ) -> TeamFilterResult:
         """Resolve pairs whose shortened step would end where a moving obstacle will be.
 
@@ -637,7 +655,8 @@ class FirstOrderController:
         no candidate clears both takes the obstacle-safe candidate with the most room to the
         balls, or keeps its own obstacle-safe step. Agents the pair filter holds in a conflict
         choose again in the next round. A few rounds settle it; what is left is counted in
-        ``pair_conflicts`` (obstacle safety is never traded for it).
+        ``pair_conflicts`` (obstacle safety is never traded for it). ``locked_at_start``: agents
+        whose step is fixed from the start (agents separating from a too-close partner).
         """
         from ergocover.control.safety.moving import filter_step_moving
 
@@ -649,6 +668,8 @@ class FirstOrderController:
         keep2 = geo.keepout**2
         ball = keep * (1.0 + 1e-9)
         locked = np.zeros(x.shape[0], dtype=bool)
+        if locked_at_start is not None:
+            locked |= locked_at_start
         steps = u.copy()
         reach2 = (2.0 * self.u_max * dt + keep) ** 2
         for round_ in range(_MOVING_ROUNDS + 1):
