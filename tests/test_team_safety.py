@@ -743,23 +743,16 @@ POCKET_CASE: dict[str, Any] = {
 }
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known limit (deep run, this session): a crowd of 64 first-order agents packed in "
-    "a corner pocket between the walls, a static obstacle and an obstacle moving at 0.73 "
-    "u_max; one agent is cornered (reported) and ends 0.0004 inside an obstacle. The pocket "
-    "closes although every obstacle pair keeps an agent's step apart: three bodies (two balls "
-    "and a wall) can enclose a pocket that no pairwise premise rules out",
-)
-def test_known_case_a_crowd_cornered_in_a_closing_pocket() -> None:
-    res = run_dict(POCKET_CASE)[0]
-    assert res.summary["samples_inside_obstacles"] == 0
-
-
-def test_the_pocket_case_is_reported_not_silent() -> None:
-    # until it is fixed: every sample inside comes with a cornered agent in summary.json
+def test_known_case_a_crowd_packed_in_a_closing_pocket_keeps_the_obstacles() -> None:
+    # found by a deep run (a strict xfail until fe8591c): 64 agents packed in a corner pocket
+    # between the walls, a static obstacle and an obstacle moving at 0.73 u_max; one agent was
+    # cornered and ended 0.0004 inside an obstacle. Agents pushed apart there now take the
+    # moving-obstacle filter's step, and the case keeps every margin; what is left between
+    # agents is counted (the documented exception among moving obstacles)
     s = run_dict(POCKET_CASE)[0].summary
-    assert s["cornered"] >= 1 and s["samples_inside_obstacles"] <= s["cornered"]
+    assert s["samples_inside_obstacles"] == 0
+    assert s["min_clearance"] >= 0.005 * (1 - 1e-9)  # every obstacle's margin
+    assert s["samples_below_agent_keepout"] == 0 or s["pair_conflicts"] > 0
 
 
 # ----------------------------------------------------------------------------- hard cases
