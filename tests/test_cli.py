@@ -132,6 +132,30 @@ def test_run_reports_the_closest_agents_and_warns_below_the_keepout(tmp_path: Pa
     assert r.returncode == 0 and "closest agents=" in r.stdout and "warning:" not in r.stderr
 
 
+def test_run_warns_when_samples_are_inside_an_obstacle(tmp_path: Path) -> None:
+    # failed agents cannot give way to a moving obstacle: counted, shown and warned about
+    events = (
+        "events=[{time: 0.5, kind: fail, agent: 0}, {time: 0.5, kind: fail, agent: 3},"
+        " {time: 1.0, kind: join}, {time: 1.2, kind: join}]"
+    )
+    r = run_cli(
+        "run",
+        "paper-dynamic",
+        "--no-plots",
+        *("--set", "agents.positions=null", "--set", "agents.count=12"),
+        *("--set", "simulation.duration=2.0", "--set", "simulation.engine=numpy"),
+        *("--set", events),
+        cwd=tmp_path,
+    )
+    assert r.returncode == 0, r.stderr
+    inside = json.loads((tmp_path / "out" / "paper-dynamic" / "summary.json").read_text())[
+        "samples_inside_obstacles"
+    ]
+    assert inside > 0
+    assert f"inside obstacles={inside}" in r.stdout
+    assert f"warning: {inside} agent-steps inside an obstacle" in r.stderr
+
+
 def test_run_help_is_complete(tmp_path: Path) -> None:
     r = run_cli("run", "--help", cwd=tmp_path)
     for flag in ("--out", "--seed", "--set", "--quiet", "--force"):

@@ -66,3 +66,40 @@ def test_online_add_remove_second_order() -> None:
         velocities=np.zeros((5, 2)),
     )
     assert u.shape == (5, 2) and np.all(np.linalg.norm(u, axis=1) <= 100.0)
+
+
+def test_a_failed_agent_run_over_by_a_moving_obstacle_is_counted() -> None:
+    # found by a fresh-clone trial: a failed agent cannot give way, and a moving obstacle ran
+    # over one for 103 records while the summary, counting active agents only, showed a
+    # clearance of 0.0100 and nothing inside
+    import warnings
+
+    from ergocover.sim.engine import simulate
+
+    problem = prepare(
+        "paper-dynamic",
+        [
+            "agents.positions=null",
+            "agents.count=12",
+            "simulation.duration=2.0",
+            "simulation.engine=numpy",
+            "events=[{time: 0.5, kind: fail, agent: 0}, {time: 0.5, kind: fail, agent: 3},"
+            " {time: 1.0, kind: join}, {time: 1.2, kind: join}]",
+        ],
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # pair conflicts among moving obstacles (counted)
+        result = simulate(problem)
+    s = result.summary
+    assert s.samples_inside_obstacles > 0
+    assert s.min_clearance is not None and s.min_clearance < 0
+    # the records show it where it happened: the failed agent 0 is inside an obstacle there
+    rec = result.arrays()
+    bad = np.flatnonzero(rec["clearance"] < 0)
+    assert bad.size > 0
+    t = bad[0]
+    pos, centers = rec["positions"][t], rec["obstacle_centers"][t]
+    gap = np.sqrt(((pos[:, None] - centers[None]) ** 2).sum(-1)) - problem.obstacles.radii
+    inside = (gap < 0).any(axis=1)
+    assert inside.any()
+    assert not rec["agent_active"][t][inside].any()  # only failed agents are inside

@@ -354,6 +354,14 @@ def run(
             f"{s['samples_inside_obstacles']}{agents}  filter={s['safety_filter_acted']}  "
             f"wall={s['wall_time_s']:.2f}s  -> {folder}"
         )
+        inside = s["samples_inside_obstacles"]
+        if inside:
+            typer.echo(
+                f"warning: {inside} agent-steps inside an obstacle (min clearance {clear:.4g}; "
+                f"agents reported cornered: {s['cornered']}); a failed agent cannot give "
+                "way to a moving obstacle; see summary.json and docs/method.md",
+                err=True,
+            )
         below = s["samples_below_agent_keepout"]
         if below:
             # the documented exception among moving obstacles (docs/method.md): never silent

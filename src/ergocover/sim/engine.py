@@ -838,8 +838,9 @@ class Simulation:
         """Clearance, samples inside obstacles / outside the domain, largest control and speed.
 
         ``x``, ``u``, ``v`` have shape ``(T, N, n)`` for ``T`` steps and ``centers`` ``(T or 1,
-        M, n)``; ``parked`` ``(P, n)`` are failed agents. Computed from the positions alone,
-        independently of the controller.
+        M, n)``; ``parked`` ``(P, n)`` are failed agents, whose clearance and samples inside
+        count too (a moving obstacle can run over an agent that cannot move). Computed from the
+        positions alone, independently of the controller.
         """
         agent = self._agent_distances(x, parked)
         self._last_block_agent = agent
@@ -887,6 +888,16 @@ class Simulation:
             self._last_block_clearance = per_step
         else:
             self._last_block_clearance = np.full(x.shape[0], np.inf)
+        if parked is not None and parked.shape[0] and radii.size:
+            # failed agents cannot give way: a moving obstacle that runs over one is counted
+            # and shown, not hidden behind the active agents' clearance
+            diff = parked[None, :, None, :] - centers[:, None, :, :]
+            gap = np.sqrt(np.einsum("tpmi,tpmi->tpm", diff, diff)) - radii  # (T or 1, P, M)
+            per_parked = np.broadcast_to(gap.min(axis=(1, 2)), (x.shape[0],))
+            self._last_block_clearance = np.minimum(self._last_block_clearance, per_parked)
+            self.min_clear = min(self.min_clear, float(per_parked.min()))
+            hit = np.broadcast_to((gap < 0).any(axis=2).sum(axis=1), (x.shape[0],))
+            self.inside += int(hit.sum())
         if self._shapes is not None and x.shape[1]:
             # shaped obstacles and maps: the signed distance of every sample
             d = self._shape_distances(x, offsets)
