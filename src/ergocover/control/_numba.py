@@ -1175,8 +1175,8 @@ def closest_pair(points, n_team, keep, r0, span, slack):
     r = r0
     while True:
         pa, pb = _close_pairs(points, r * r * slack)
-        best = np.inf
-        found = False
+        # the distance of every listed pair with a team member (inf for two parked agents)
+        dist = np.full(pa.size, np.inf)
         for k in range(pa.size):
             a = pa[k]
             b = pb[k]
@@ -1186,28 +1186,18 @@ def closest_pair(points, n_team, keep, r0, span, slack):
             for i in range(1, n):
                 e = points[a, i] - points[b, i]
                 q += e * e
-            d = math.sqrt(q)
-            best = min(best, d)
-            if d < r:
-                found = True
-        if found or r > span:
+            dist[k] = math.sqrt(q)
+        best = dist.min() if dist.size else np.inf
+        if best < r or r > span:
             break
         r *= 2.0
     below = 0
     if keep > 0.0 and best < keep:
         hit = np.zeros(total, dtype=np.bool_)
         for k in range(pa.size):
-            a = pa[k]
-            b = pb[k]
-            if a >= n_team and b >= n_team:
-                continue
-            q = (points[a, 0] - points[b, 0]) * (points[a, 0] - points[b, 0])
-            for i in range(1, n):
-                e = points[a, i] - points[b, i]
-                q += e * e
-            if math.sqrt(q) < keep:
-                hit[a] = True
-                hit[b] = True
+            if dist[k] < keep:
+                hit[pa[k]] = True
+                hit[pb[k]] = True
         for j in range(total):
             if hit[j]:
                 below += 1
