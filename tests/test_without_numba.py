@@ -88,7 +88,7 @@ print("numba loaded:", any(m.split(".")[0] == "numba" for m in sys.modules))
 
 
 def test_every_module_but_the_kernel_imports_without_numba(tmp_path: Path) -> None:
-    # what the doctest and docstring tests import: only the compiled backend needs numba
+    # what the doctest and docstring tests import: only the compiled backends need numba
     code = (
         NO_NUMBA
         + """
@@ -107,7 +107,10 @@ print(*failed, sep="\\n")
     )
     r = _python(code, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
-    assert r.stdout.splitlines() == ["ergocover.control._numba: No module named 'numba'"]
+    assert r.stdout.splitlines() == [
+        "ergocover.control._numba: No module named 'numba'",
+        "ergocover.control._numba_second_order: No module named 'numba'",
+    ]
 
 
 def test_cli_runs_on_numpy_and_refuses_numba_engine(tmp_path: Path) -> None:

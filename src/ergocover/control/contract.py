@@ -111,7 +111,7 @@ class Observation:
             if given:
                 raise TypeError("pass either an Observation or keyword fields, not both")
             return observation
-        names = {f.name for f in fields(cls)}
+        names = _FIELD_NAMES
         unknown = sorted(set(fields_) - names)
         if unknown:
             raise TypeError(
@@ -121,6 +121,9 @@ class Observation:
         if "positions" not in given:
             raise TypeError("an observation needs positions=(N, n) array")
         return cls(**{k: np.asarray(v, dtype=float) for k, v in given.items()})
+
+
+_FIELD_NAMES = frozenset(f.name for f in fields(Observation))
 
 
 @dataclass

@@ -37,6 +37,7 @@ from ergocover.control.contract import (
     load_metric_state,
     metric_state,
 )
+from ergocover.control.first_order import KERNELS
 from ergocover.control.safety.braking import (
     brake_velocity,
     braking_distance,
@@ -54,6 +55,7 @@ from ergocover.control.safety.team import (
     second_order_team_filter,
 )
 from ergocover.control.speed_scaling import SpeedScaling, compute_s_star, scaled_field
+from ergocover.core._tolerances import PAIR_INFLATE
 from ergocover.core.basis import FourierBasis
 from ergocover.core.errors import ConfigurationError, NonFiniteStateError, UnsafeStateError
 from ergocover.core.metric import ErgodicMetric
@@ -226,6 +228,7 @@ class SecondOrderController:
     agent_band: float = 0.05
     on_unsafe: str = "raise"
     shapes: ShapeSet | None = None
+    kernel: str = "numpy"
     stats: SecondOrderStats = field(default_factory=SecondOrderStats, init=False)
     metric: ErgodicMetric = field(init=False)
     scaling: SpeedScaling = field(init=False)
@@ -236,6 +239,14 @@ class SecondOrderController:
         default=None, init=False, repr=False, compare=False
     )
     shape_scaling: SpeedScaling | None = field(default=None, init=False, repr=False)
+    _compiled: Any = field(default=None, init=False, repr=False, compare=False)
+    _phi_numba: Any = field(default=None, init=False, repr=False, compare=False)
+    _geometry_cache: Any = field(default=None, init=False, repr=False, compare=False)
+    kernel_paths: NDArray[np.int64] = field(
+        default_factory=lambda: np.zeros(3, dtype=np.int64), init=False, repr=False, compare=False
+    )
+    """With the compiled kernel, the steps it took whole (0), declined to the numpy step (1)
+    and handed to the numpy braking filter's escape fan (2): diagnostics of the fast path."""
 
     def __post_init__(self) -> None:
         for name in ("f_max", "gain", "dt"):
@@ -253,6 +264,17 @@ class SecondOrderController:
             )
         if self.shapes is not None and not len(self.shapes):
             self.shapes = None
+        if self.kernel not in KERNELS:
+            raise ConfigurationError(
+                f"unknown step kernel {self.kernel!r}; choose one of {', '.join(KERNELS)}"
+            )
+        if self.kernel == "numba":
+            if self.shapes is not None:
+                raise ConfigurationError(
+                    "the 'numba' step kernel knows circular obstacles only; use the 'numpy' "
+                    "kernel (simulation.engine: numpy) with shaped obstacles or maps"
+                )
+            _import_kernel()  # a clear ConfigurationError if numba is not installed
         cap = default_speed_cap(obs, self.f_max, self.dt, self.shapes)
         if self.v_max is None:
             self.v_max = cap
@@ -276,7 +298,16 @@ class SecondOrderController:
     @property
     def phi(self) -> float:
         """The ergodic metric after the last step."""
-        return self.metric.phi()
+        metric = self.metric
+        if self.kernel == "numba" and metric.agent_time > 0:
+            # the same phi_value as ErgodicMetric.phi, compiled
+            fn = self._phi_numba
+            if fn is None:
+                from ergocover.control import _numba
+
+                fn = self._phi_numba = _numba.CompiledPhi(self.basis.lambdas)
+            return float(fn(metric.trajectory_sum, metric.agent_time, metric.mu))
+        return metric.phi()
 
     def reset(self) -> None:
         """Forget the trajectory, the frozen orientations and the counters."""
@@ -285,6 +316,7 @@ class SecondOrderController:
         self._p = None
         self._tracked = None
         self._team.reset()
+        self.kernel_paths[:] = 0
 
     def tracking_control(
         self,
@@ -719,6 +751,115 @@ class SecondOrderController:
             u[bad] = np.where(still[:, None], brake, u_bad)
         return u
 
+    def _step_compiled(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        centers: FloatArray,
+        obs: ObstacleSet,
+        ovel: FloatArray | None,
+    ) -> tuple[FloatArray, NDArray[np.bool_] | None] | None:
+        """The law, the tracking and the braking filter in one compiled call.
+
+        Returns ``None`` (nothing changed) when the kernel declines the state; then the numpy
+        step runs. Among moving obstacles an agent that neither the proposal, the blend nor
+        braking keeps clear takes the numpy filter (its escape fan) on the compiled law.
+
+        Returns
+        -------
+        tuple or None
+            The controls before the pair filter and the agents the filter found cornered.
+        """
+        kernel = _import_kernel()
+        n_agents = x.shape[0]
+        buf = self._compiled
+        if buf is None or buf.n_agents != n_agents:
+            buf = self._compiled = kernel.SecondOrderBuffers(self.basis, n_agents)
+        use_avoid = bool(self.avoidance and len(obs))
+        if use_avoid and (self._p is None or self._p.shape != x.shape):
+            self._p = np.zeros_like(x)
+            self._tracked = np.full(n_agents, -1)
+        p_state, tracked = (self._p, self._tracked) if use_avoid else (buf.no_p, buf.no_tracked)
+        assert p_state is not None and tracked is not None
+        moving = ovel is not None and self.avoidance
+        geometry = self._kernel_geometry(centers, obs, ovel if moving else None)
+        metric = self.metric
+        v_cap = float(self.scaling.v_max)
+        status, u_law, u = kernel.step(
+            buf,
+            x,
+            v,
+            metric.trajectory_sum,
+            metric.mu,
+            metric.agent_time + n_agents * self.dt,
+            (self.dt, self.f_max, self.damping, self.gain, v_cap, self.scaling.epsilon),
+            (*geometry, moving, use_avoid),
+            p_state,
+            tracked,
+            self.stats.max_request,
+        )
+        self.kernel_paths[status] += 1
+        if status == 1:
+            return None
+        metric.agent_time += n_agents * self.dt
+        metric.time += self.dt
+        st = self.stats
+        st.steps += 1
+        c = buf.counts
+        st.fallback += int(c[0])
+        st.tracking += int(c[1])
+        st.force_cuts += int(c[2])
+        st.max_request = float(buf.request[0])
+        if status == 0:
+            st.filter_acted += int(c[3])
+            st.speed_caps += int(c[4])
+            return u, None
+        keep = obs.keepout if self.avoidance else obs.keepout[:0]
+        res = braking_filter(
+            x,
+            v,
+            u_law,
+            self.f_max,
+            v_cap,
+            self.dt,
+            self.basis.domain,
+            centers if self.avoidance else centers[:0],
+            keep,
+            geometry[5],
+        )
+        st.cornered += int(res.cornered.sum())
+        st.filter_acted += int(res.acted.sum())
+        st.speed_caps += int(res.capped.sum())
+        return clip_to_bound(res.controls, self.f_max), res.cornered
+
+    def _kernel_geometry(
+        self, centers: FloatArray, obs: ObstacleSet, ovel: FloatArray | None
+    ) -> tuple[Any, ...]:
+        """The circles as the compiled step takes them (C-contiguous float arrays).
+
+        Cached for the static circles (the same ``centers`` object and no velocities), which
+        is every step of a run without moving obstacles.
+        """
+        cached = self._geometry_cache
+        if ovel is None and cached is not None and cached[0] is centers and cached[1] is obs:
+            return cached[2]
+
+        def flat(a: Any) -> FloatArray:
+            return np.ascontiguousarray(a, dtype=np.float64)
+
+        speeds = np.zeros(len(obs)) if ovel is None else np.linalg.norm(ovel, axis=1)
+        out = (
+            flat(centers),
+            flat(obs.keepout),
+            flat(obs.influence),
+            flat(self.scaling.s_star),
+            flat(np.zeros_like(centers) if ovel is None else ovel),
+            flat(speeds),
+        )
+        if ovel is None:
+            self._geometry_cache = (centers, obs, out)
+        return out
+
     def set_escaping(self, mask: NDArray[np.bool_] | None) -> None:
         """No escape mode: force-bounded agents keep the braking invariant instead (no-op).
 
@@ -757,7 +898,10 @@ class SecondOrderController:
                 f"positions and velocities must both have shape (N, {n}), got {x.shape} and "
                 f"{v.shape}"
             )
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v))):
+        # a finite sum implies finite entries (a sum that overflows checks them one by one)
+        if not np.isfinite(x.sum() + v.sum()) and not (
+            np.all(np.isfinite(x)) and np.all(np.isfinite(v))
+        ):
             raise NonFiniteStateError(
                 "positions or velocities contain NaN or inf: no control is safe for an agent "
                 "whose position is unknown; check the measurements"
@@ -771,135 +915,148 @@ class SecondOrderController:
         ovel = None if obstacle_velocities is None else np.asarray(obstacle_velocities, float)
         scaling = self.scaling
         upper = self.basis.domain.upper
-        if self.avoidance:
-            guard = check_state(x, centers, obs.radii, obs.keepout, upper, self.on_unsafe)
-        else:  # the plain law ignores obstacles; the walls still hold
-            none = np.zeros(0)
-            guard = check_state(x, centers[:0], none, none, upper, self.on_unsafe)
         shapes = self.shapes if self.avoidance else None
+        kernel = _import_kernel() if self.kernel == "numba" and shapes is None else None
         s_off, s_vel = ob.shape_offsets, ob.shape_velocities
-        shape_guard = None
-        if shapes is not None:
-            shape_guard = check_shapes(x, shapes, s_off, self.on_unsafe)
-        speed2 = np.einsum("ni,ni->n", v, v)
-        too_fast = speed2 > (float(self.scaling.v_max) * (1.0 + 1e-9)) ** 2
-        if too_fast.any() and self.on_unsafe != "recover":
-            idx = np.flatnonzero(too_fast)
-            fast = describe_agents(too_fast, "moving")
-            raise UnsafeStateError(
-                f"unsafe measured state: {fast} at up to "
-                f"{float(np.sqrt(speed2[idx].max())):.4g}, above the speed cap v_max = "
-                f"{float(self.scaling.v_max):.4g} from which they can brake before an obstacle; "
-                "check the measurements, or use on_unsafe='recover' to brake them"
-            )
         parked = ob.parked_agents
-        if parked is not None and parked.size and self.agent_keepout > 0.0:
-            # failed agents are static obstacles for the others (tracking and braking)
-            obs, scaling = self._with_parked(parked)
-            centers = np.concatenate([centers, parked])
-            if ovel is not None:
-                ovel = np.concatenate([ovel, np.zeros_like(parked)])
-        tables = self.basis.tables(x)
-        self.metric.accumulate(self.basis.sum_f(tables), x.shape[0], self.dt)
-        b = self.basis.contract_gradient(self.metric.weighted_S(), tables)
-        self.stats.steps += 1
-        u = ergodic_force(b, v, self.f_max, self.damping, x, 0.5 * self.basis.domain.upper)
-        w = self.damping * v + b
-        self.stats.fallback += int((~(np.einsum("ni,ni->n", w, w) > 0)).sum())
-
-        if self.avoidance and (len(obs) or shapes is not None):
-            if self._p is None or self._p.shape != x.shape:
-                self._p = np.zeros_like(x)
-                self._tracked = np.full(x.shape[0], -1)
-            assert self._tracked is not None
-            m_c = len(obs)
-            if m_c:
-                r = x[:, None, :] - centers[None, :, :]
-                d = np.sqrt(np.einsum("nmi,nmi->nm", r, r))
-                in_band = d < obs.influence[None, :]
-                gaps = np.where(in_band, d - obs.keepout[None, :], np.inf)
-            else:
-                gaps = np.full((x.shape[0], 0), np.inf)
+        with_parked = bool(parked is not None and parked.size and self.agent_keepout > 0.0)
+        res_cornered: NDArray[np.bool_] | None = None
+        u_fast = None
+        if kernel is not None and not with_parked:
+            # None (and nothing changed) for a state the guard must act on: the numpy step
+            u_fast = self._step_compiled(x, v, centers, obs, ovel)
+        if u_fast is not None:
+            u, res_cornered = u_fast
+            keep_centers = centers if self.avoidance else centers[:0]
+        else:
+            # the plain law ignores obstacles; the walls still hold
+            g_centers = centers if self.avoidance else centers[:0]
+            g_keep = obs.keepout if self.avoidance else obs.keepout[:0]
+            g_radii = obs.radii if self.avoidance else obs.radii[:0]
+            guard = check_state(x, g_centers, g_radii, g_keep, upper, self.on_unsafe)
+            shape_guard = None
             if shapes is not None:
-                # shapes come after the circles in the tracked index
-                reach = shapes.margins + shapes.bands
-                ds, _ = shapes.distance_normal(x, s_off, within=reach)
-                gaps = np.concatenate(
-                    [gaps, np.where(ds < reach[None], ds - shapes.margins[None], np.inf)], axis=1
+                shape_guard = check_shapes(x, shapes, s_off, self.on_unsafe)
+            speed2 = np.einsum("ni,ni->n", v, v)
+            too_fast = speed2 > (float(self.scaling.v_max) * (1.0 + 1e-9)) ** 2
+            if too_fast.any() and self.on_unsafe != "recover":
+                idx = np.flatnonzero(too_fast)
+                fast = describe_agents(too_fast, "moving")
+                raise UnsafeStateError(
+                    f"unsafe measured state: {fast} at up to "
+                    f"{float(np.sqrt(speed2[idx].max())):.4g}, above the speed cap v_max = "
+                    f"{float(self.scaling.v_max):.4g} from which they can brake before an "
+                    "obstacle; check the measurements, or use on_unsafe='recover' to brake them"
                 )
-            near = np.any(np.isfinite(gaps), axis=1)
-            which = np.argmin(gaps, axis=1)
-            p_now, _ = ergodic_direction(b)
-            entering = near & (self._tracked < 0)
-            if shapes is not None:
-                # an agent at rest by a shape takes a fresh orientation: a p frozen at band
-                # entry can point the field into a wall (or a concave corner) for good, while
-                # at rest there is no tracking to keep smooth
-                resting = near & (which >= m_c) & (speed2 <= (self.f_max * self.dt) ** 2)
-                entering = entering | resting
-            self._p = np.where(entering[:, None], p_now, self._p)
-            self._tracked = np.where(near, which, -1)
-            if np.any(near):
-                circle = near & (which < m_c)
-                if circle.any():
-                    idx = np.flatnonzero(circle)
-                    track = self.tracking_control(
-                        x[idx], v[idx], self._p[idx], which[idx], centers, ovel, scaling
-                    )
-                    u[idx] = track
-                shaped = near & (which >= m_c)
-                if shaped.any():
-                    idx = np.flatnonzero(shaped)
-                    u[idx] = self.shape_tracking_control(
-                        x[idx], v[idx], self._p[idx], which[idx] - m_c, s_off, s_vel
-                    )
-                self.stats.tracking += int(near.sum())
+            if with_parked and parked is not None:
+                # failed agents are static obstacles for the others (tracking and braking)
+                obs, scaling = self._with_parked(parked)
+                centers = np.concatenate([centers, parked])
+                if ovel is not None:
+                    ovel = np.concatenate([ovel, np.zeros_like(parked)])
+            keep_centers = centers if self.avoidance else centers[:0]
+            tables = self.basis.tables(x)
+            self.metric.accumulate(self.basis.sum_f(tables), x.shape[0], self.dt)
+            b = self.basis.contract_gradient(self.metric.weighted_S(), tables)
+            self.stats.steps += 1
+            u = ergodic_force(b, v, self.f_max, self.damping, x, 0.5 * self.basis.domain.upper)
+            w = self.damping * v + b
+            self.stats.fallback += int((~(np.einsum("ni,ni->n", w, w) > 0)).sum())
 
-        norm = np.sqrt(np.einsum("ni,ni->n", u, u))
-        self.stats.max_request = max(self.stats.max_request, float(norm.max(initial=0.0)))
-        over = norm > self.f_max * (1.0 + 1e-12)
-        self.stats.force_cuts += int(over.sum())
-        u = clip_to_bound(u, self.f_max)
-        u_law = u
-        keep_centers = centers if self.avoidance else centers[:0]
-        res = braking_filter(
-            x,
-            v,
-            u,
-            self.f_max,
-            float(self.scaling.v_max),
-            self.dt,
-            self.basis.domain,
-            keep_centers,
-            obs.keepout if self.avoidance else obs.keepout[:0],
-            None if (ovel is None or not self.avoidance) else np.linalg.norm(ovel, axis=1),
-        )
-        self.stats.cornered += int(res.cornered.sum())
-        self.stats.filter_acted += int(res.acted.sum())
-        self.stats.speed_caps += int(res.capped.sum())
-        u = clip_to_bound(res.controls, self.f_max)
-        if shapes is not None:
-            u = self._shape_braking(
-                x, v, u, u_law, shapes, s_off, s_vel, keep_centers, obs.keepout, ovel
+            if self.avoidance and (len(obs) or shapes is not None):
+                if self._p is None or self._p.shape != x.shape:
+                    self._p = np.zeros_like(x)
+                    self._tracked = np.full(x.shape[0], -1)
+                assert self._tracked is not None
+                m_c = len(obs)
+                if m_c:
+                    r = x[:, None, :] - centers[None, :, :]
+                    d = np.sqrt(np.einsum("nmi,nmi->nm", r, r))
+                    in_band = d < obs.influence[None, :]
+                    gaps = np.where(in_band, d - obs.keepout[None, :], np.inf)
+                else:
+                    gaps = np.full((x.shape[0], 0), np.inf)
+                if shapes is not None:
+                    # shapes come after the circles in the tracked index
+                    reach = shapes.margins + shapes.bands
+                    ds, _ = shapes.distance_normal(x, s_off, within=reach)
+                    gaps = np.concatenate(
+                        [gaps, np.where(ds < reach[None], ds - shapes.margins[None], np.inf)],
+                        axis=1,
+                    )
+                near = np.any(np.isfinite(gaps), axis=1)
+                which = np.argmin(gaps, axis=1)
+                p_now, _ = ergodic_direction(b)
+                entering = near & (self._tracked < 0)
+                if shapes is not None:
+                    # an agent at rest by a shape takes a fresh orientation: a p frozen at band
+                    # entry can point the field into a wall (or a concave corner) for good, while
+                    # at rest there is no tracking to keep smooth
+                    resting = near & (which >= m_c) & (speed2 <= (self.f_max * self.dt) ** 2)
+                    entering = entering | resting
+                self._p = np.where(entering[:, None], p_now, self._p)
+                self._tracked = np.where(near, which, -1)
+                if np.any(near):
+                    circle = near & (which < m_c)
+                    if circle.any():
+                        idx = np.flatnonzero(circle)
+                        track = self.tracking_control(
+                            x[idx], v[idx], self._p[idx], which[idx], centers, ovel, scaling
+                        )
+                        u[idx] = track
+                    shaped = near & (which >= m_c)
+                    if shaped.any():
+                        idx = np.flatnonzero(shaped)
+                        u[idx] = self.shape_tracking_control(
+                            x[idx], v[idx], self._p[idx], which[idx] - m_c, s_off, s_vel
+                        )
+                    self.stats.tracking += int(near.sum())
+
+            norm = np.sqrt(np.einsum("ni,ni->n", u, u))
+            self.stats.max_request = max(self.stats.max_request, float(norm.max(initial=0.0)))
+            over = norm > self.f_max * (1.0 + 1e-12)
+            self.stats.force_cuts += int(over.sum())
+            u = clip_to_bound(u, self.f_max)
+            u_law = u
+            res = braking_filter(
+                x,
+                v,
+                u,
+                self.f_max,
+                float(self.scaling.v_max),
+                self.dt,
+                self.basis.domain,
+                keep_centers,
+                obs.keepout if self.avoidance else obs.keepout[:0],
+                None if (ovel is None or not self.avoidance) else np.linalg.norm(ovel, axis=1),
             )
-        if shape_guard is not None:
-            st = shape_guard.steer
-            u[st] = self._steer_force(x[st], v[st], shape_guard.directions[st])
-            self.stats.margin_exits += int(shape_guard.in_margin.sum())
-            self.stats.recoveries += int(shape_guard.recovered.sum())
-        if guard is not None:
-            # out of a margin (or recovered) along the outward normal
-            u[guard.steer] = self._steer_force(
-                x[guard.steer], v[guard.steer], guard.directions[guard.steer]
-            )
-            self.stats.margin_exits += int(guard.in_margin.sum())
-            self.stats.recoveries += int(guard.recovered.sum())
-        if too_fast.any():
-            brake = clip_to_bound(
-                (brake_velocity(v, self.f_max, self.dt) - v) / self.dt, self.f_max
-            )
-            u[too_fast] = brake[too_fast]
-            self.stats.recoveries += int(too_fast.sum())
+            self.stats.cornered += int(res.cornered.sum())
+            self.stats.filter_acted += int(res.acted.sum())
+            self.stats.speed_caps += int(res.capped.sum())
+            res_cornered = res.cornered
+            u = clip_to_bound(res.controls, self.f_max)
+            if shapes is not None:
+                u = self._shape_braking(
+                    x, v, u, u_law, shapes, s_off, s_vel, keep_centers, obs.keepout, ovel
+                )
+            if shape_guard is not None:
+                st = shape_guard.steer
+                u[st] = self._steer_force(x[st], v[st], shape_guard.directions[st])
+                self.stats.margin_exits += int(shape_guard.in_margin.sum())
+                self.stats.recoveries += int(shape_guard.recovered.sum())
+            if guard is not None:
+                # out of a margin (or recovered) along the outward normal
+                u[guard.steer] = self._steer_force(
+                    x[guard.steer], v[guard.steer], guard.directions[guard.steer]
+                )
+                self.stats.margin_exits += int(guard.in_margin.sum())
+                self.stats.recoveries += int(guard.recovered.sum())
+            if too_fast.any():
+                brake = clip_to_bound(
+                    (brake_velocity(v, self.f_max, self.dt) - v) / self.dt, self.f_max
+                )
+                u[too_fast] = brake[too_fast]
+                self.stats.recoveries += int(too_fast.sum())
         if self.agent_keepout > 0.0:
             keepout = obs.keepout if self.avoidance else obs.keepout[:0]
             speeds = None if (ovel is None or not self.avoidance) else np.linalg.norm(ovel, axis=1)
@@ -924,7 +1081,17 @@ class SecondOrderController:
                 return ok
 
             # among moving obstacles braking is not always safe: a cornered agent escapes
-            locked = res.cornered if ovel is not None and res.cornered.any() else None
+            locked = None
+            if ovel is not None and res_cornered is not None and res_cornered.any():
+                locked = res_cornered
+            if (
+                kernel is not None
+                and kernel.team_is_apart(
+                    x, v, self.f_max, self.dt, self.agent_keepout * PAIR_INFLATE
+                )
+                and (parked is None or not parked.size)
+            ):
+                return u  # the compiled test that the pair filter has nothing to do
             team = second_order_team_filter(
                 x,
                 v,
@@ -963,6 +1130,18 @@ class SecondOrderController:
                     x, v, u, u, shapes, s_off, s_vel, centers, obs.keepout, ovel
                 )
         return u
+
+
+def _import_kernel() -> Any:
+    """:mod:`ergocover.control._numba_second_order`, imported on first use (numba is optional)."""
+    try:
+        from ergocover.control import _numba_second_order
+    except ImportError as err:
+        raise ConfigurationError(
+            "the 'numba' step kernel needs the optional numba package; install it with "
+            "`pip install 'ergocover[fast]'`, or use the 'numpy' kernel"
+        ) from err
+    return _numba_second_order
 
 
 def default_speed_cap(

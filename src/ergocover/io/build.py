@@ -734,9 +734,9 @@ def build_problem(s: Scenario) -> ScenarioProblem:
             safety_filter=a.safety_filter,
         )
     v0 = None
-    notice = None  # the second order has one engine
     controller: FirstOrderController | SecondOrderController
     dynamics: SingleIntegrator | DoubleIntegrator
+    kernel, notice = resolve_engine(s.simulation.engine, shaped=len(world.shapes) > 0)
     if s.agents.dynamics == "second-order":
         ag = s.agents
         controller = SecondOrderController(
@@ -753,12 +753,12 @@ def build_problem(s: Scenario) -> ScenarioProblem:
             agent_keepout=s.avoidance.team_keepout,
             agent_band=s.avoidance.agent_band,
             shapes=world.shapes if len(world.shapes) else None,
+            kernel=kernel,
         )
         dynamics = DoubleIntegrator()
         v0 = np.zeros_like(x0) if ag.velocities is None else np.asarray(ag.velocities, np.float64)
         _check_initial_braking(s, controller, x0, v0, obstacles, domain)
     else:
-        kernel, notice = resolve_engine(s.simulation.engine, shaped=len(world.shapes) > 0)
         controller = FirstOrderController(
             basis,
             mu,

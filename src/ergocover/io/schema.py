@@ -712,8 +712,8 @@ class SimulationSpec(_Model):
     stuck_window, stuck_radius
         An agent that moves less than ``stuck_radius`` over ``stuck_window`` is stuck.
     engine
-        First-order step kernel: ``"auto"`` (numba when it imports, else numpy), ``"numpy"`` or
-        ``"numba"``.
+        Step kernel of both orders: ``"auto"`` (numba when it imports, else numpy),
+        ``"numpy"`` or ``"numba"``.
     """
 
     dt: Float = Field(0.001, gt=0.0)
@@ -736,8 +736,8 @@ class SimulationSpec(_Model):
     stuck_radius: Float = Field(0.005, gt=0.0)
     engine: Literal["auto", "numpy", "numba"] = Field(
         "auto",
-        description="first-order step kernel: auto (numba when it imports, else numpy), plain "
-        "numpy, or numba; both compute the same law and agree per step to 1e-10",
+        description="step kernel (both orders): auto (numba when it imports, else numpy), "
+        "plain numpy, or numba; both compute the same law and agree per step to rounding",
     )
 
     @property

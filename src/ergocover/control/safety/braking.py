@@ -28,6 +28,7 @@ obstacle, so an agent entering an influence band can always stop inside it: the 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -56,10 +57,18 @@ def braking_distance(speed: ArrayLike, f_max: float, dt: float) -> FloatArray:
     numpy.ndarray
         ``D(v)`` (module docstring), the shape of ``speed``.
     """
-    v = np.asarray(speed, dtype=float)
+    return np.asarray(braking_length(np.asarray(speed, dtype=float), f_max, dt))
+
+
+def braking_length(speed: Any, f_max: float, dt: float) -> Any:
+    """:func:`braking_distance` on a float or an array, without conversion (both backends).
+
+    The compiled second-order step (:mod:`ergocover.control._numba_second_order`) compiles
+    this function for one agent's speed.
+    """
     a = f_max * dt
-    k = np.floor(v / a)
-    return np.asarray(dt * ((k + 1.0) * v - a * k * (k + 1.0) / 2.0))
+    k = np.floor(speed / a)
+    return dt * ((k + 1.0) * speed - a * k * (k + 1.0) / 2.0)
 
 
 def max_safe_speed(distance: float, f_max: float, dt: float) -> float:

@@ -1,0 +1,520 @@
+"""The compiled step of the second-order (bounded-force) controller (numba).
+
+One call computes, for a measured state that needs none of the guard's interventions, what
+:meth:`~ergocover.control.second_order.SecondOrderController.step` computes before its pair
+filter:
+
+* the harmonic sums (eq. 5, 16) with the first-order kernel's tables and products
+  (:func:`~ergocover.control._numba.tables`, :func:`~ergocover.control._numba.spectral2`);
+* the force of eq. 21 with its deterministic fallback;
+* the band test, the frozen orientations ``p_j`` and the tracking law of eq. 30 with the speed
+  scaling of eq. 31 (the unit field is the primitive both backends compile,
+  :func:`~ergocover.geometry.fields.unit_field_components`; its Jacobian and ``s``, ``s'`` are
+  loops over the same formulas as :func:`~ergocover.geometry.fields.unit_field_jacobian` and
+  :class:`~ergocover.control.speed_scaling.SpeedScaling`);
+* the cut to ``F_max`` (:func:`~ergocover.control.safety.static.clip_to_bound`, the primitive)
+  and the braking filter's proposal, half-way blend and braking
+  (:func:`~ergocover.control.safety.braking.braking_filter`; the segment test is
+  :func:`~ergocover.control.safety.braking.segment_safe` for one agent, on the shared
+  :func:`~ergocover.control.safety.braking.braking_length`).
+
+It hands back to numpy, so that every rare branch has one implementation:
+
+* *before* it changes anything (status 1) when the state is not plainly clear (an agent in a
+  keep-out margin, inside, outside the box, or faster than the cap): the guard's cases;
+* *after* the law (status 2) when, among moving obstacles, neither the proposal, the blend nor
+  braking is clear for some agent: the controller then runs the numpy braking filter, with its
+  escape fan, on the law's controls.
+
+:func:`team_is_apart` is the "nothing to do" test of the second-order pair filter. The numpy
+step and this one agree per step to rounding (``tests/test_kernels.py``).
+"""
+
+# mypy: disable-error-code="misc,no-untyped-def,no-untyped-call"
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import math
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+from numba.extending import register_jitable
+from numpy.typing import NDArray
+
+from ergocover.control import _numba, avoidance
+from ergocover.control.safety import braking, static
+from ergocover.core import _tolerances
+from ergocover.geometry import fields
+
+register_jitable(braking.braking_length)
+
+FloatArray = NDArray[np.float64]
+
+_BRAKE_TOL = _tolerances.BRAKE_TOL
+_HEAD_ON_TOL = _tolerances.HEAD_ON_TOL
+
+
+def _sources_hash() -> int:
+    """A hash of the sources this module compiles from other modules (see ``_numba``)."""
+    files = {inspect.getsourcefile(fn) for fn in _numba.PRIMITIVES}
+    files |= {inspect.getsourcefile(m) for m in (braking, _numba, _tolerances)}
+    digest = hashlib.sha256()
+    for name in sorted(f for f in files if f is not None):
+        digest.update(Path(name).read_bytes())
+    return int(digest.hexdigest()[:15], 16)
+
+
+@register_jitable
+def _segment_clear(start, vel, f_max, dt, upper, centers, keepout, speeds, moving):
+    """:func:`~ergocover.control.safety.braking.segment_safe` for one agent ``(n,)``."""
+    n = start.shape[0]
+    s2 = 0.0
+    for i in range(n):
+        s2 += vel[i] * vel[i]
+    speed = math.sqrt(s2)
+    dist = braking.braking_length(speed, f_max, dt)
+    div = speed if speed > 0 else 1.0
+    for i in range(n):
+        vh = vel[i] / div
+        end = start[i] + dist * vh
+        low_ok = (vh >= 0 and start[i] >= 0) or end >= _BRAKE_TOL
+        high_ok = (vh <= 0 and start[i] <= upper[i]) or end <= upper[i] - _BRAKE_TOL
+        if not (low_ok and high_ok):
+            return False
+    horizon = dt * (math.floor(speed / (f_max * dt)) + 1.0) + dt
+    for m in range(centers.shape[0]):
+        along = 0.0
+        for i in range(n):
+            along += (start[i] - centers[m, i]) * (vel[i] / div)
+        s = min(max(-along, 0.0), dist)
+        d2 = 0.0
+        for i in range(n):
+            c = (start[i] - centers[m, i]) + s * (vel[i] / div)
+            d2 += c * c
+        need = keepout[m] + (_BRAKE_TOL if along < 0 else 0.0)
+        if moving:
+            need = need + speeds[m] * horizon
+        if not math.sqrt(d2) >= need:
+            return False
+    return True
+
+
+@register_jitable
+def _track(r, p, vel, rel, s_star, epsilon, v_cap, gain, fh, jac, out):
+    """Eq. 30-31 for one agent: ``K (s F_hat - v) + D(s F_hat) (v - c')`` into ``out``.
+
+    The formulas of :func:`~ergocover.control.speed_scaling.scaled_field` and
+    :func:`~ergocover.geometry.fields.unit_field_jacobian`, in their order of operations.
+    """
+    n = r.shape[0]
+    rr = 0.0
+    pr = 0.0
+    for i in range(n):
+        rr += r[i] * r[i]
+        pr += r[i] * p[i]
+    dist = math.sqrt(rr)
+    # one point as a (n, 1) column: the layout the blend compiles the primitive for
+    col_r = np.empty((n, 1))
+    col_p = np.empty((n, 1))
+    for i in range(n):
+        col_r[i, 0] = r[i]
+        col_p[i, 0] = p[i]
+    unit = fields.unit_field_components(col_r, col_p)
+    for i in range(n):
+        fh[i] = unit[i, 0]
+    # the Jacobian (I - F_hat F_hat^T) D F / |F| of the raw field F (zero head-on)
+    lam = 1.0 if pr >= 0 else 0.0
+    f = np.empty(n)
+    fn2 = 0.0
+    for i in range(n):
+        f[i] = max(pr, 0.0) * r[i] - p[i] * rr
+        fn2 += f[i] * f[i]
+    fn = math.sqrt(fn2)
+    ok = fn > _HEAD_ON_TOL * rr
+    safe = fn if ok else 1.0
+    g = np.empty(n)
+    for i in range(n):
+        g[i] = f[i] / safe
+    df = np.empty((n, n))
+    for i in range(n):
+        for k in range(n):
+            eye = pr if i == k else 0.0
+            df[i, k] = lam * (r[i] * p[k] + eye) - 2.0 * (p[i] * r[k])
+    for i in range(n):
+        for k in range(n):
+            if not ok:
+                jac[i, k] = 0.0
+                continue
+            acc = 0.0
+            for q in range(n):
+                proj = (1.0 if i == q else 0.0) - g[i] * g[q]
+                acc += proj * df[q, k]
+            jac[i, k] = acc / safe
+    den = 1.0 + epsilon * dist
+    raw = s_star * dist / den
+    if raw >= v_cap:
+        s = v_cap
+        slope = 0.0
+    else:
+        s = raw
+        slope = s_star / (den * den)
+    rdiv = dist if dist > 0 else 1.0
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += ((slope * fh[i]) * (r[k] / rdiv) + s * jac[i, k]) * rel[k]
+        out[i] = gain * (s * fh[i] - vel[i]) + acc
+
+
+def _entry_points(token: int):
+    """The cached entry points; ``token`` keys the cache by the sources they compile."""
+
+    def step(
+        x,
+        v,
+        omega1,
+        cos_t,
+        sin_t,
+        a,
+        fd,
+        lam,
+        mu,
+        traj,
+        agent_time,
+        dt,
+        tmp,
+        g,
+        b,
+        work,
+        f_max,
+        damping,
+        gain,
+        v_cap,
+        upper,
+        centers,
+        keepout,
+        influence,
+        s_star,
+        epsilon,
+        ovel,
+        speeds,
+        moving,
+        use_avoid,
+        p_state,
+        tracked,
+        u,
+        out,
+        counts,
+        request,
+    ):
+        """One second-order step up to the pair filter; returns the status (module doc).
+
+        ``u`` receives the law's controls cut to ``F_max``, ``out`` the braking filter's;
+        ``counts`` = [fallback, tracking, force cuts, filter acted, speed caps] and
+        ``request[0]`` the largest request so far.
+        """
+        counts[:] = 0
+        if token < 0:  # never; see _sources_hash
+            return -1
+        n_agents, n = x.shape
+        n_obs = centers.shape[0] if use_avoid else 0
+        # the guard has nothing to do (conservative, as _numba.state_is_clear), nor the cap
+        if not _numba.state_is_clear(x, centers[:n_obs], keepout[:n_obs], upper):
+            return 1
+        cap_sq = (v_cap * (1.0 + 1e-9)) ** 2
+        for j in range(n_agents):
+            s2 = 0.0
+            for i in range(n):
+                s2 += v[j, i] * v[j, i]
+            if s2 > cap_sq:
+                return 1
+        _numba.tables(x, omega1, cos_t, sin_t)
+        if n == 2:
+            _numba.spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
+        else:
+            _numba.spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
+        # eq. 21, towards the centre where c v + B vanishes
+        w = np.empty(n)
+        for j in range(n_agents):
+            w2 = 0.0
+            for i in range(n):
+                w[i] = damping * v[j, i] + b[j, i]
+                w2 += w[i] * w[i]
+            norm = math.sqrt(w2)
+            if norm > 0:
+                for i in range(n):
+                    u[j, i] = -f_max * w[i] / norm
+            else:
+                counts[0] += 1
+                d2 = 0.0
+                for i in range(n):
+                    d2 += (0.5 * upper[i] - x[j, i]) ** 2
+                dn = math.sqrt(d2)
+                for i in range(n):
+                    inward = (0.5 * upper[i] - x[j, i]) / dn if dn > 0 else 1.0 / math.sqrt(n)
+                    u[j, i] = f_max * inward
+        if n_obs:
+            p_now, _ = avoidance.ergodic_direction(b)
+            r = np.empty(n)
+            rel = np.empty(n)
+            fh = np.empty(n)
+            jac = np.empty((n, n))
+            row = np.empty(n)
+            for j in range(n_agents):
+                best = np.inf
+                which = -1
+                for m in range(n_obs):
+                    d2 = 0.0
+                    for i in range(n):
+                        e = x[j, i] - centers[m, i]
+                        d2 += e * e
+                    d = math.sqrt(d2)
+                    if d < influence[m] and d - keepout[m] < best:
+                        best = d - keepout[m]
+                        which = m
+                if which < 0:
+                    tracked[j] = -1
+                    continue
+                if tracked[j] < 0:
+                    for i in range(n):
+                        p_state[j, i] = p_now[j, i]
+                tracked[j] = which
+                counts[1] += 1
+                for i in range(n):
+                    r[i] = x[j, i] - centers[which, i]
+                    rel[i] = v[j, i] - ovel[which, i] if moving else v[j, i]
+                _track(r, p_state[j], v[j], rel, s_star[which], epsilon, v_cap, gain, fh, jac, row)
+                for i in range(n):
+                    u[j, i] = row[i]
+        top = request[0]
+        for j in range(n_agents):
+            s2 = 0.0
+            for i in range(n):
+                s2 += u[j, i] * u[j, i]
+            norm = math.sqrt(s2)
+            top = max(top, norm)
+            if norm > f_max * (1.0 + 1e-12):
+                counts[2] += 1
+        request[0] = top
+        u[:, :] = static.clip_to_bound(u, f_max)
+        # the braking filter: the proposal (capped), else the half-way blend, else braking
+        start = np.empty(n)
+        v_next = np.empty(n)
+        v_brake = np.empty(n)
+        v_mid = np.empty(n)
+        status = 0
+        cut = f_max * dt
+        for j in range(n_agents):
+            s2 = 0.0
+            for i in range(n):
+                start[i] = x[j, i] + v[j, i] * dt
+                v_next[i] = v[j, i] + u[j, i] * dt
+                s2 += v_next[i] * v_next[i]
+            speed = math.sqrt(s2)
+            if speed > v_cap:
+                counts[4] += 1
+                scale = v_cap / speed
+                for i in range(n):
+                    v_next[i] = v_next[i] * scale
+            if _segment_clear(
+                start, v_next, f_max, dt, upper, centers[:n_obs], keepout, speeds, moving
+            ):
+                for i in range(n):
+                    out[j, i] = (v_next[i] - v[j, i]) / dt
+                continue
+            counts[3] += 1
+            s2 = 0.0
+            for i in range(n):
+                s2 += v[j, i] * v[j, i]
+            vs = math.sqrt(s2)
+            brake_speed = min(cut, vs)
+            factor = brake_speed / (vs if vs > 0 else 1.0)
+            for i in range(n):
+                v_brake[i] = 0.0 if vs <= cut else v[j, i] - factor * v[j, i]
+                v_mid[i] = 0.5 * (v_next[i] + v_brake[i])
+            if _segment_clear(
+                start, v_mid, f_max, dt, upper, centers[:n_obs], keepout, speeds, moving
+            ):
+                for i in range(n):
+                    out[j, i] = (v_mid[i] - v[j, i]) / dt
+                continue
+            if moving and not _segment_clear(
+                start, v_brake, f_max, dt, upper, centers[:n_obs], keepout, speeds, moving
+            ):
+                for m in range(n_obs):
+                    if speeds[m] > 0:
+                        status = 2  # the numpy filter's escape fan
+            for i in range(n):
+                out[j, i] = (v_brake[i] - v[j, i]) / dt
+        if status == 0:
+            out[:, :] = static.clip_to_bound(out, f_max)
+        return status
+
+    return numba.njit(cache=True)(step)
+
+
+_step = _entry_points(_sources_hash())
+
+
+@numba.njit(cache=True)
+def team_is_apart(x, v, f_max, dt, keep):
+    """Whether :func:`~ergocover.control.safety.team.second_order_team_filter` has nothing to do.
+
+    Parameters
+    ----------
+    x, v
+        ``(N, n)`` positions and velocities.
+    f_max, dt
+        Force bound and step.
+    keep
+        The filter's (inflated) keep-out distance.
+
+    Returns
+    -------
+    bool
+        ``True`` when every pair is at least ``keep + 2 max_j reach_j`` apart (by a relative
+        ``1e-12`` on the squares), with the filter's reach ``|v| dt + D(|v| + F_max dt)``: no
+        pair is then a candidate of the filter. A cell grid, stopping at the first closer pair.
+    """
+    n_agents, n = x.shape
+    top = 0.0
+    for j in range(n_agents):
+        s2 = 0.0
+        for i in range(n):
+            s2 += v[j, i] * v[j, i]
+        speed = math.sqrt(s2)
+        top = max(top, speed * dt + braking.braking_length(speed + f_max * dt, f_max, dt))
+    bound = keep + 2.0 * top
+    return _numba._apart(x, bound * bound * (1.0 + 1e-12))
+
+
+class SecondOrderBuffers:
+    """The work buffers of the compiled second-order step for a fixed number of agents.
+
+    Parameters
+    ----------
+    basis
+        The Fourier basis.
+    n_agents
+        The number of agents of every step.
+    """
+
+    def __init__(self, basis: Any, n_agents: int) -> None:
+        self.n_agents = n_agents
+        n, m = basis.ndim, basis.modes
+        self.modes = m
+        self.omega1 = np.ascontiguousarray(basis.omega[:, 1])
+        self.a = np.ascontiguousarray(basis.axis_norm)
+        self.fd = np.ascontiguousarray(-basis.axis_norm * basis.omega)
+        self.lam = np.ascontiguousarray(basis.lambdas).reshape(m, -1)
+        self.cos_t = np.empty((n, n_agents, m))
+        self.sin_t = np.empty((n, n_agents, m))
+        self.tmp = np.empty(self.lam.shape)
+        self.g = np.empty(self.lam.shape)
+        self.b = np.empty((n_agents, n))
+        self.work = np.empty((4, n_agents, m))
+        self.upper = np.ascontiguousarray(basis.domain.upper, dtype=np.float64)
+        self.counts = np.zeros(5, dtype=np.int64)
+        self.request = np.zeros(1)
+        self.no_p = np.zeros((n_agents, n))
+        self.no_tracked = np.full(n_agents, -1, dtype=np.int64)
+
+
+def step(
+    buf: SecondOrderBuffers,
+    x: FloatArray,
+    v: FloatArray,
+    trajectory_sum: FloatArray,
+    mu: FloatArray,
+    agent_time: float,
+    params: tuple[Any, ...],
+    geometry: tuple[Any, ...],
+    p_state: FloatArray,
+    tracked: NDArray[np.int64],
+    max_request: float,
+) -> tuple[int, FloatArray, FloatArray]:
+    """One compiled step (see the module docstring) on the caller's arrays.
+
+    Parameters
+    ----------
+    buf
+        The buffers for this team size.
+    x, v
+        Validated, finite positions and velocities ``(N, n)``.
+    trajectory_sum
+        The metric's sums (C-contiguous); this step's ``dt sum_j f_k(x_j)`` is added in place
+        unless the status is 1.
+    mu
+        Target coefficients.
+    agent_time
+        Agent-time after this step.
+    params
+        ``(dt, f_max, damping, gain, v_cap, epsilon)``.
+    geometry
+        ``(centers, keepout, influence, s_star, obstacle_velocities, speeds, moving,
+        use_avoid)``: the circles, their velocities and speeds (zeros when static),
+        whether they move, and whether the law avoids them.
+    p_state, tracked
+        The frozen orientations ``(N, n)`` and tracked obstacles ``(N,)``, updated in place.
+    max_request
+        The largest request so far.
+
+    Returns
+    -------
+    tuple
+        ``(status, u_law, u)``: the law's controls cut to ``F_max`` and the filtered ones
+        (new arrays); ``buf.counts`` and ``buf.request`` hold this step's counts.
+    """
+    dt, f_max, damping, gain, v_cap, epsilon = params
+    centers, keepout, influence, s_star, ovel, speeds, moving, use_avoid = geometry
+    n_agents, n = x.shape
+    m = buf.modes
+    u = np.empty((n_agents, n))
+    out = np.empty((n_agents, n))
+    buf.request[0] = max_request
+    status = _step(
+        x if x.flags.c_contiguous else np.ascontiguousarray(x),
+        v if v.flags.c_contiguous else np.ascontiguousarray(v),
+        buf.omega1,
+        buf.cos_t,
+        buf.sin_t,
+        buf.a,
+        buf.fd,
+        buf.lam,
+        np.ascontiguousarray(mu).reshape(m, -1),
+        trajectory_sum.reshape(m, -1),  # a view: the sums are updated in place
+        agent_time,
+        dt,
+        buf.tmp,
+        buf.g,
+        buf.b,
+        buf.work,
+        f_max,
+        damping,
+        gain,
+        v_cap,
+        buf.upper,
+        centers,
+        keepout,
+        influence,
+        s_star,
+        epsilon,
+        ovel,
+        speeds,
+        moving,
+        use_avoid,
+        p_state,
+        tracked,
+        u,
+        out,
+        buf.counts,
+        buf.request,
+    )
+    return int(status), u, out
+
+
+state_is_clear = _numba.state_is_clear
