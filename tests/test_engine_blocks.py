@@ -202,7 +202,19 @@ def test_an_interrupted_run_with_blocks_resumes_bit_for_bit() -> None:
             "agent-failure",
             ["simulation.duration=0.2", "events=[{time: 0.1, kind: fail, agent: 0}]"],
         ),
-        ("paper-fig7", ["simulation.duration=0.2"]),  # second order
+        (
+            "paper-fig7",  # second order among moving obstacles
+            [
+                "simulation.duration=0.2",
+                "obstacles=[{center: [0.5, 0.5], radius: 0.1, motion: {kind: sinusoid, "
+                "amplitude: [0.1, 0.0], period: [2.0, 1.0], phase: [0.0, 0.0]}}]",
+            ],
+        ),
+        (
+            "swarm-16-second-order",  # second order with a failure event
+            ["simulation.duration=0.2", "events=[{time: 0.1, kind: fail, agent: 0}]"],
+        ),
+        ("paper-fig7", ["simulation.duration=0.2", "simulation.engine=numpy"]),
         ("u-trap", ["simulation.duration=0.2", "simulation.engine=auto"]),  # shapes
         ("paper-fig3", ["simulation.duration=0.2", "simulation.engine=numpy"]),
     ],
@@ -212,3 +224,50 @@ def test_worlds_the_blocks_do_not_know_take_every_step_on_the_full_path(
 ) -> None:
     sim = _run(prepare(name, [ENGINE, *overrides]))
     assert sim.block_steps == 0
+
+
+SECOND_ORDER = [
+    ("paper-fig7", ["simulation.duration=3.0"]),
+    ("paper-fig7", ["simulation.duration=1.0", "simulation.record_every=7"]),
+    ("paper-fig7", ["simulation.duration=1.0", "avoidance.enabled=false"]),
+    ("swarm-16-second-order", ["simulation.duration=1.5"]),  # pairs within reach: undone steps
+    (
+        "paper-fig7",
+        [
+            "simulation.duration=0.5",
+            "domain.lengths=[1,1,1]",
+            "basis.modes=8",
+            "target.resolution=16",
+            "agents.positions=null",
+            "agents.count=6",
+            "obstacles=[{center: [0.5, 0.5, 0.5], radius: 0.15}]",
+        ],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("name", "overrides"), SECOND_ORDER, ids=["fig7", "fig7-every7", "fig7-plain", "swarm16", "3d"]
+)
+def test_second_order_blocks_equal_one_step_at_a_time(name: str, overrides: list[str]) -> None:
+    fast = _run(_problem(name, overrides, True))
+    slow = _run(_problem(name, overrides, False))
+    assert slow.block_steps == 0
+    assert fast.block_steps > 0.5 * fast.steps
+    if name == "swarm-16-second-order":
+        # the numpy pair filter acted on the steps the blocks left to the per-step path
+        assert fast.ctrl.stats.pair_acted > 0 and fast.block_steps < fast.steps
+    _assert_same(fast, slow)
+
+
+def test_second_order_blocks_leave_a_margin_exit_to_the_per_step_path() -> None:
+    runs = []
+    for blocks in (True, False):
+        p = _problem("paper-fig7", ["simulation.duration=0.5"], blocks)
+        obs = p.obstacles
+        p.initial_positions[0] = obs.centers[0] + np.array([obs.radii[0] + 0.5 * obs.margins[0], 0])
+        runs.append(_run(p))
+    fast, slow = runs
+    assert fast.ctrl.stats.margin_exits > 0
+    assert 0 < fast.block_steps < fast.steps
+    _assert_same(fast, slow)

@@ -249,3 +249,38 @@ def test_numba_second_order_refuses_shapes() -> None:
         dataclasses.replace(ctrl, kernel="numba", shapes=shapes)
     with pytest.raises(ConfigurationError, match="kernel"):
         dataclasses.replace(ctrl, kernel="cuda")
+
+
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    n_agents=st.integers(2, 48),
+    ndim=st.sampled_from([2, 3]),
+    spread=st.floats(0.05, 1.0),
+    speed=st.floats(0.0, 3.0),
+)
+@settings(max_examples=200, deadline=None)
+def test_compiled_pair_tests_imply_the_filter_has_nothing_to_do(
+    seed: int, n_agents: int, ndim: int, spread: float, speed: float
+) -> None:
+    from ergocover.control import _numba_second_order as kernel
+    from ergocover.control.safety.team import second_order_team_filter
+    from ergocover.core._tolerances import PAIR_INFLATE
+
+    rng = np.random.default_rng(seed)
+    f_max, dt, keepout = 50.0, 0.005, 0.02
+    x = rng.uniform(0.0, spread, (n_agents, ndim))
+    v = rng.normal(size=(n_agents, ndim)) * speed
+    u = rng.normal(size=(n_agents, ndim))
+    u *= (f_max * rng.uniform(0, 1, (n_agents, 1))) / np.linalg.norm(u, axis=1, keepdims=True)
+    keep = keepout * PAIR_INFLATE
+    res = second_order_team_filter(x, v, u, f_max, dt, keepout, np.ones(ndim))
+    if kernel.team_is_apart(x, v, f_max, dt, keep):
+        assert not res.acted.any() and res.conflicts == 0
+        assert kernel.pairs_are_safe(x, v, u, f_max, dt, keep)
+    if kernel.pairs_are_safe(x, v, u, f_max, dt, keep):
+        assert not res.acted.any() and res.conflicts == 0
+        assert res.controls is u or np.array_equal(res.controls, u)
+    elif not res.acted.any() and res.conflicts == 0:
+        # the other way only at the slack: some candidate pair within 1e-12 of the keep-out
+        # (or a state the filter cannot fix, counted in conflicts)
+        pytest.fail("the compiled test refused a step the filter leaves unchanged")

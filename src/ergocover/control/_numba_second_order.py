@@ -392,6 +392,100 @@ def team_is_apart(x, v, f_max, dt, keep):
     return _numba._apart(x, bound * bound * (1.0 + 1e-12))
 
 
+@numba.njit(cache=True)
+def pairs_are_safe(x, v, u, f_max, dt, keep):
+    """Whether the second-order pair filter returns ``u`` unchanged (no parked agents).
+
+    The filter's first round, compiled: the candidate pairs (``|r| < keep + reach_a +
+    reach_b``, with a relative slack of ``1e-12`` that only adds candidates), each agent's
+    path (this step, then full braking from ``v + u dt``, :func:`~ergocover.control.safety.
+    team.braking_path`) and the closest approach of each candidate pair over the segments of
+    its relative path (:func:`~ergocover.control.safety.team.segment_distance`). ``True``
+    when every candidate pair stays at least ``keep (1 + 1e-12)`` apart: then no pair is
+    bad in the filter's first round and it returns the controls as they are. ``False``: run
+    the filter.
+
+    Parameters
+    ----------
+    x, v
+        ``(N, n)`` positions and velocities (a state that satisfies the pairwise invariant).
+    u
+        ``(N, n)`` obstacle-safe proposals, ``|u| <= f_max``.
+    f_max, dt
+        Force bound and step.
+    keep
+        The filter's (inflated) keep-out distance.
+    """
+    n_agents, n = x.shape
+    if n_agents < 2:
+        return True
+    reach = np.empty(n_agents)
+    top = 0.0
+    fastest = 0.0
+    for j in range(n_agents):
+        s2 = 0.0
+        for i in range(n):
+            s2 += v[j, i] * v[j, i]
+        speed = math.sqrt(s2)
+        reach[j] = speed * dt + braking.braking_length(speed + f_max * dt, f_max, dt)
+        top = max(top, reach[j])
+        fastest = max(fastest, speed + f_max * dt)
+    radius = keep + 2.0 * top
+    pa, pb = _numba._close_pairs(x, radius * radius * (1.0 + 1e-12))
+    if pa.size == 0:
+        return True
+    # every agent's path: x, x + v dt, then braking from v + u dt until at rest
+    steps = int(math.floor(fastest / (f_max * dt))) + 2
+    path = np.empty((steps + 2, n_agents, n))
+    cut = f_max * dt
+    vel = np.empty(n)
+    for j in range(n_agents):
+        for i in range(n):
+            path[0, j, i] = x[j, i]
+            path[1, j, i] = x[j, i] + v[j, i] * dt
+            vel[i] = v[j, i] + u[j, i] * dt
+        for k in range(steps):
+            for i in range(n):
+                path[k + 2, j, i] = path[k + 1, j, i] + vel[i] * dt
+            s2 = 0.0
+            for i in range(n):
+                s2 += vel[i] * vel[i]
+            vs = math.sqrt(s2)
+            factor = min(cut, vs) / (vs if vs > 0 else 1.0)
+            for i in range(n):
+                vel[i] = 0.0 if vs <= cut else vel[i] - factor * vel[i]
+    floor = keep * (1.0 + 1e-12)
+    r = np.empty(n)
+    w = np.empty(n)
+    for c in range(pa.size):
+        ja = pa[c]
+        jb = pb[c]
+        q = 0.0
+        for i in range(n):
+            e = x[ja, i] - x[jb, i]
+            q += e * e
+        bound = keep + reach[ja] + reach[jb]
+        if not q < bound * bound * (1.0 + 1e-12):
+            continue
+        for k in range(steps + 1):
+            ww = 0.0
+            rw = 0.0
+            for i in range(n):
+                r[i] = path[k, ja, i] - path[k, jb, i]
+                w[i] = (path[k + 1, ja, i] - path[k + 1, jb, i]) - r[i]
+                ww += w[i] * w[i]
+                rw += r[i] * w[i]
+            tau = -rw / ww if ww > 0.0 else 0.0
+            tau = min(max(tau, 0.0), 1.0)
+            d2 = 0.0
+            for i in range(n):
+                e = r[i] + tau * w[i]
+                d2 += e * e
+            if not math.sqrt(d2) >= floor:
+                return False
+    return True
+
+
 class SecondOrderBuffers:
     """The work buffers of the compiled second-order step for a fixed number of agents.
 
@@ -515,6 +609,319 @@ def step(
         buf.request,
     )
     return int(status), u, out
+
+
+def _block_entry(token: int):
+    """The compiled block of second-order steps; ``token`` keys the cache (``_entry_points``)."""
+
+    def block(
+        x,
+        v,
+        steps,
+        omega1,
+        cos_t,
+        sin_t,
+        a,
+        fd,
+        lam,
+        mu,
+        traj,
+        mu_full,
+        traj_full,
+        lam_flat,
+        phi_buf,
+        clock,
+        n_dt,
+        dt,
+        tmp,
+        g,
+        b,
+        work,
+        f_max,
+        damping,
+        gain,
+        v_cap,
+        upper,
+        centers,
+        keepout,
+        influence,
+        s_star,
+        epsilon,
+        ovel,
+        speeds,
+        use_avoid,
+        p_state,
+        tracked,
+        u,
+        out,
+        counts,
+        request,
+        total,
+        pair_keep,
+        every,
+        done0,
+        n_steps,
+        k0,
+        base,
+        cap,
+        u_sum,
+        r_t,
+        r_pos,
+        r_vel,
+        r_ctl,
+        r_phi,
+        bx,
+        bu,
+        bv,
+        brec,
+        j0,
+    ):
+        """Up to ``steps`` second-order steps among static circles with their records.
+
+        Each step is the per-step path's when the compiled step takes it whole (status 0)
+        and the pair filter has nothing to do (:func:`team_is_apart` on the measured state,
+        else :func:`pairs_are_safe` on the step's controls; a step that fails it is undone):
+        the same kernel, the same Euler step (``x + v dt``, then ``v + u dt``), the
+        same record. The loop stops *before* any other step (the caller takes it on the full
+        path) and *after* the record that fills the record window. Returns
+        ``(steps done, k)``.
+        """
+        if token < 0:  # never; see _sources_hash
+            return 0, k0
+        n_agents, ndim = x.shape
+        agent_time = clock[0]
+        time = clock[1]
+        k = k0
+        s = 0
+        while s < steps:
+            finite = True
+            for j in range(n_agents):
+                for i in range(ndim):
+                    if not (math.isfinite(x[j, i]) and math.isfinite(v[j, i])):
+                        finite = False
+            if not finite:
+                break
+            near = (
+                pair_keep > 0.0 and n_agents > 1 and not team_is_apart(x, v, f_max, dt, pair_keep)
+            )
+            if near:  # the step may yet need the numpy pair filter: keep what it changes
+                traj_was = traj.copy()
+                p_was = p_state.copy()
+                tracked_was = tracked.copy()
+                request_was = request[0]
+            status = _step(
+                x,
+                v,
+                omega1,
+                cos_t,
+                sin_t,
+                a,
+                fd,
+                lam,
+                mu,
+                traj,
+                agent_time + n_dt,
+                dt,
+                tmp,
+                g,
+                b,
+                work,
+                f_max,
+                damping,
+                gain,
+                v_cap,
+                upper,
+                centers,
+                keepout,
+                influence,
+                s_star,
+                epsilon,
+                ovel,
+                speeds,
+                False,
+                use_avoid,
+                p_state,
+                tracked,
+                u,
+                out,
+                counts,
+                request,
+            )
+            if status != 0:  # 1: declined before changing anything (2 needs moving circles)
+                break
+            if near and not pairs_are_safe(x, v, out, f_max, dt, pair_keep):
+                # the pair filter acts: undo the step's law, the caller takes the full path
+                traj[:, :] = traj_was
+                p_state[:, :] = p_was
+                tracked[:] = tracked_was
+                request[0] = request_was
+                break
+            agent_time = agent_time + n_dt
+            time = time + dt
+            for c in range(total.shape[0]):
+                total[c] += counts[c]
+            for j in range(n_agents):
+                for i in range(ndim):
+                    x[j, i] = x[j, i] + v[j, i] * dt
+                    v[j, i] = v[j, i] + out[j, i] * dt
+            done = done0 + s + 1
+            recorded = done == min(k * every, n_steps)
+            jj = j0 + s
+            bx[jj] = x
+            bu[jj] = out
+            bv[jj] = v
+            brec[jj] = k if recorded else -1
+            if every != 1:
+                u_sum += out
+            if recorded:
+                r = k - base
+                r_t[r] = done * dt
+                r_pos[r] = x
+                r_vel[r] = v
+                if every == 1:
+                    r_ctl[r] = out
+                else:
+                    span = done - min((k - 1) * every, n_steps)
+                    for j in range(n_agents):
+                        for i in range(ndim):
+                            r_ctl[r, j, i] = u_sum[j, i] / span
+                    u_sum[:] = 0.0
+                r_phi[r] = _numba._phi(traj_full, agent_time, mu_full, lam_flat, phi_buf)
+                k += 1
+            s += 1
+            if recorded and k - base == cap:
+                break
+        clock[0] = agent_time
+        clock[1] = time
+        return s, k
+
+    return numba.njit(cache=True)(block)
+
+
+_block = _block_entry(_sources_hash())
+
+
+def run_block(
+    buf: SecondOrderBuffers,
+    x: FloatArray,
+    v: FloatArray,
+    steps: int,
+    metric: Any,
+    phi: Any,
+    params: tuple[Any, ...],
+    geometry: tuple[Any, ...],
+    p_state: FloatArray,
+    tracked: NDArray[np.int64],
+    max_request: float,
+    pair_keep: float,
+    total: NDArray[np.int64],
+    rec: dict[str, Any],
+) -> tuple[int, int]:
+    """Up to ``steps`` steps in compiled code, with their records (see ``_block``).
+
+    Parameters
+    ----------
+    buf
+        The buffers for this team size.
+    x, v
+        Positions and velocities ``(N, n)``, C-contiguous; advanced in place.
+    steps
+        Most steps to take.
+    metric
+        The controller's :class:`~ergocover.core.metric.ErgodicMetric`; its sums, agent-time
+        and time advance in place.
+    phi
+        The controller's :class:`~ergocover.control._numba.CompiledPhi` (its buffers).
+    params, geometry
+        As for :func:`step` (static circles: the velocities and speeds are zeros).
+    p_state, tracked
+        The frozen orientations and tracked obstacles, updated in place.
+    max_request
+        The largest request so far (``buf.request[0]`` holds the new one).
+    pair_keep
+        The pair filter's inflated keep-out (``<= 0``: no pair filter).
+    total
+        ``(5,)`` counts of :func:`step`, added to.
+    rec
+        The engine's buffers and counters: ``every, done, n_steps, k, base, cap, u_sum, r_t,
+        r_pos, r_vel, r_ctl, r_phi, bx, bu, bv, brec, j0``.
+
+    Returns
+    -------
+    tuple of int
+        Steps taken and the next record index.
+    """
+    dt, f_max, damping, gain, v_cap, epsilon = params
+    centers, keepout, influence, s_star, ovel, speeds, _moving, use_avoid = geometry
+    n_agents, n = x.shape
+    m = buf.modes
+    clock = np.array([metric.agent_time, metric.time])
+    buf.request[0] = max_request
+    done, k = _block(
+        x,
+        v,
+        steps,
+        buf.omega1,
+        buf.cos_t,
+        buf.sin_t,
+        buf.a,
+        buf.fd,
+        buf.lam,
+        np.ascontiguousarray(metric.mu).reshape(m, -1),
+        metric.trajectory_sum.reshape(m, -1),
+        metric.mu,
+        metric.trajectory_sum,
+        phi.lambdas_flat,
+        phi.buf,
+        clock,
+        n_agents * dt,
+        dt,
+        buf.tmp,
+        buf.g,
+        buf.b,
+        buf.work,
+        f_max,
+        damping,
+        gain,
+        v_cap,
+        buf.upper,
+        centers,
+        keepout,
+        influence,
+        s_star,
+        epsilon,
+        ovel,
+        speeds,
+        use_avoid,
+        p_state,
+        tracked,
+        np.empty((n_agents, n)),
+        np.empty((n_agents, n)),
+        buf.counts,
+        buf.request,
+        total,
+        pair_keep,
+        rec["every"],
+        rec["done"],
+        rec["n_steps"],
+        rec["k"],
+        rec["base"],
+        rec["cap"],
+        rec["u_sum"],
+        rec["r_t"],
+        rec["r_pos"],
+        rec["r_vel"],
+        rec["r_ctl"],
+        rec["r_phi"],
+        rec["bx"],
+        rec["bu"],
+        rec["bv"],
+        rec["brec"],
+        rec["j0"],
+    )
+    metric.agent_time = float(clock[0])
+    metric.time = float(clock[1])
+    return int(done), int(k)
 
 
 state_is_clear = _numba.state_is_clear

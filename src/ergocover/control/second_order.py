@@ -229,6 +229,7 @@ class SecondOrderController:
     on_unsafe: str = "raise"
     shapes: ShapeSet | None = None
     kernel: str = "numpy"
+    blocks: bool = True
     stats: SecondOrderStats = field(default_factory=SecondOrderStats, init=False)
     metric: ErgodicMetric = field(init=False)
     scaling: SpeedScaling = field(init=False)
@@ -860,6 +861,92 @@ class SecondOrderController:
             self._geometry_cache = (centers, obs, out)
         return out
 
+    @property
+    def runs_blocks(self) -> bool:
+        """Whether :meth:`run_block` can take steps: the compiled kernel, circles only."""
+        return self.blocks and self.kernel == "numba" and self.shapes is None
+
+    def run_block(self, x: FloatArray, steps: int, rec: dict[str, Any]) -> tuple[int, int]:
+        """Take up to ``steps`` steps among static circles inside compiled code (engines only).
+
+        The engine's fast path with every agent active: whole blocks of steps, with their
+        records, run in one compiled call
+        (:func:`~ergocover.control._numba_second_order.run_block`), so Python is entered once
+        per block. Each step is exactly the step :meth:`step` would take: the block stops
+        *before* any step where the per-step path would do more than the compiled step (an
+        agent in a keep-out margin, inside, outside the box or above the speed cap, a pair
+        within the pair filter's reach, a non-finite state). The engine takes that step with
+        :meth:`step`.
+
+        Parameters
+        ----------
+        x
+            Positions ``(N, n)`` of every agent, C-contiguous; advanced in place.
+        steps
+            Most steps to take.
+        rec
+            The engine's record buffers and counters, with the velocities ``rec["v"]``
+            (C-contiguous, advanced in place; see
+            :func:`~ergocover.control._numba_second_order.run_block`).
+
+        Returns
+        -------
+        tuple of int
+            Steps taken (0: take the next one with :meth:`step`) and the next record index.
+        """
+        if not self.runs_blocks:
+            return 0, int(rec["k"])
+        v = rec["v"]
+        self._team.check(x.shape[0])
+        kernel = _import_kernel()
+        n_agents = x.shape[0]
+        buf = self._compiled
+        if buf is None or buf.n_agents != n_agents:
+            buf = self._compiled = kernel.SecondOrderBuffers(self.basis, n_agents)
+        obs = self.obstacles
+        assert obs is not None
+        use_avoid = bool(self.avoidance and len(obs))
+        if use_avoid and (self._p is None or self._p.shape != x.shape):
+            self._p = np.zeros_like(x)
+            self._tracked = np.full(n_agents, -1)
+        p_state, tracked = (self._p, self._tracked) if use_avoid else (buf.no_p, buf.no_tracked)
+        assert p_state is not None and tracked is not None
+        fn = self._phi_numba
+        if fn is None:
+            from ergocover.control import _numba
+
+            fn = self._phi_numba = _numba.CompiledPhi(self.basis.lambdas)
+        geometry = self._kernel_geometry(obs.centers, obs, None)
+        v_cap = float(self.scaling.v_max)
+        total = np.zeros(5, dtype=np.int64)
+        pair_keep = self.agent_keepout * PAIR_INFLATE if self.agent_keepout > 0.0 else 0.0
+        done, k = kernel.run_block(
+            buf,
+            x,
+            v,
+            steps,
+            self.metric,
+            fn,
+            (self.dt, self.f_max, self.damping, self.gain, v_cap, self.scaling.epsilon),
+            (*geometry, False, use_avoid),
+            p_state,
+            tracked,
+            self.stats.max_request,
+            pair_keep,
+            total,
+            rec,
+        )
+        st = self.stats
+        st.steps += done
+        self.kernel_paths[0] += done
+        st.fallback += int(total[0])
+        st.tracking += int(total[1])
+        st.force_cuts += int(total[2])
+        st.filter_acted += int(total[3])
+        st.speed_caps += int(total[4])
+        st.max_request = float(buf.request[0])
+        return done, k
+
     def set_escaping(self, mask: NDArray[np.bool_] | None) -> None:
         """No escape mode: force-bounded agents keep the braking invariant instead (no-op).
 
@@ -1084,14 +1171,14 @@ class SecondOrderController:
             locked = None
             if ovel is not None and res_cornered is not None and res_cornered.any():
                 locked = res_cornered
-            if (
-                kernel is not None
-                and kernel.team_is_apart(
-                    x, v, self.f_max, self.dt, self.agent_keepout * PAIR_INFLATE
-                )
-                and (parked is None or not parked.size)
-            ):
-                return u  # the compiled test that the pair filter has nothing to do
+            if kernel is not None and (parked is None or not parked.size):
+                # the compiled tests that the pair filter has nothing to do: no pair within
+                # reach of the measured state, or no candidate pair unsafe with these controls
+                keep = self.agent_keepout * PAIR_INFLATE
+                if kernel.team_is_apart(x, v, self.f_max, self.dt, keep):
+                    return u
+                if kernel.pairs_are_safe(x, v, np.ascontiguousarray(u), self.f_max, self.dt, keep):
+                    return u
             team = second_order_team_filter(
                 x,
                 v,

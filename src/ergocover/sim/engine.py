@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from ergocover._version import __version__
 from ergocover.control.avoidance import agent_pairs
 from ergocover.control.contract import Observation
-from ergocover.control.dynamics import SingleIntegrator
+from ergocover.control.dynamics import DoubleIntegrator, SingleIntegrator
 from ergocover.control.safety.braking import brake_velocity, braking_distance
 from ergocover.core._tolerances import PREFILTER_SLACK
 from ergocover.core.densities import mu_coefficients
@@ -499,13 +499,12 @@ class Simulation:
         r_shp = rows["shape_offsets"] if shapes_moving else r_pos
         # the step of the next record: 0, every, 2 every, ... and always the last step
         due = min(self.k * every, n_steps)
-        # the compiled engine loop: first order among static circles, every agent active
+        # the compiled engine loop: static circles, every agent active (both orders)
         blocks = (
             everyone
-            and not second
             and not moving
             and n_sh == 0
-            and isinstance(dyn, SingleIntegrator)
+            and isinstance(dyn, DoubleIntegrator if second else SingleIntegrator)
             and bool(getattr(ctrl, "runs_blocks", False))
         )
         rec: dict[str, Any] = {
@@ -520,6 +519,8 @@ class Simulation:
             "bx": bx,
             "bu": bu,
             "brec": brec,
+            "r_vel": r_vel,
+            "bv": bv,
         }
         retry, backoff = 0, 1
         t_start = time.perf_counter()
@@ -537,10 +538,15 @@ class Simulation:
                         limit = min(limit, checkpoint_every - i % checkpoint_every)
                     rec.update(done=i, k=self.k, base=buf.base, j0=self._nbuf)
                     x = self.x if self.x.flags.c_contiguous else np.ascontiguousarray(self.x)
+                    if second:
+                        v = self.v if self.v.flags.c_contiguous else np.ascontiguousarray(self.v)
+                        rec["v"] = v
                     taken, k_next = ctrl.run_block(x, limit, rec)  # type: ignore[attr-defined]
                     if taken:
                         self.block_steps += taken
                         self.x = x
+                        if second:
+                            self.v = v
                         self.k = k_next
                         self.done = done = i + taken
                         self._nbuf += taken
