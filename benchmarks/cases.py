@@ -386,7 +386,7 @@ def case5(quick: bool) -> list[Result]:
 
 # ---------------------------------------------------------------------------- case 6
 def case6(quick: bool) -> list[Result]:
-    """Second-order paper-fig7 and moving-obstacle paper-dynamic, once they exist."""
+    """Second-order paper-fig7 (both engines) and moving-obstacle paper-dynamic."""
     from ergocover.io.loading import builtin_names
 
     out: list[Result] = []
@@ -395,13 +395,19 @@ def case6(quick: bool) -> list[Result]:
         if name not in names:
             out.append({"case": "6", "name": name, "skipped": "scenario does not exist yet"})
             continue
-        try:
-            make = lambda n=name: _prepare(n, ["simulation.duration=0.5"] if quick else [])  # noqa: E731
-            eng, steps = time_engine(make, 1 if quick else 3)
-        except Exception as err:  # a scenario of another issue may not run yet
-            out.append({"case": "6", "name": name, "skipped": f"{type(err).__name__}: {err}"})
-            continue
-        out.append(_entry("6", f"{name} engine", "us/step", eng, steps=steps))
+        # paper-fig7 (second order) on both engines: the compiled step and blocks, and numpy
+        kernels: tuple[str | None, ...] = (None,)
+        if name == "paper-fig7" and _numba_available():
+            kernels = ("numba", "numpy")
+        for kernel in kernels:
+            try:
+                make = lambda n=name: _prepare(n, ["simulation.duration=0.5"] if quick else [])  # noqa: E731
+                eng, steps = time_engine(make, 1 if quick else 3, kernel=kernel)
+            except Exception as err:  # a scenario of another issue may not run yet
+                out.append({"case": "6", "name": name, "skipped": f"{type(err).__name__}: {err}"})
+                continue
+            label = f"{name} engine" + ("" if kernel is None else f" ({kernel})")
+            out.append(_entry("6", label, "us/step", eng, steps=steps))
     return out
 
 

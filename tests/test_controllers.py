@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -13,6 +15,7 @@ from ergocover.control.first_order import FirstOrderController, ergodic_directio
 from ergocover.core.basis import FourierBasis
 from ergocover.core.densities import GaussianMixture, ObstacleMask, Uniform, mu_coefficients
 from ergocover.core.domain import Domain
+from ergocover.core.errors import UnsafeStateWarning
 from ergocover.geometry.obstacles import CircularObstacle, ObstacleSet
 
 SETTINGS = settings(max_examples=50, deadline=None, database=None, derandomize=True)
@@ -108,7 +111,10 @@ def test_step_respects_u_max_random_positions(lengths: tuple[float, ...]) -> Non
         assume(np.all(dist >= obs.keepout[None]))
         ctrl = FirstOrderController(basis, mu, u_max=u_max, dt=1e-3, obstacles=obs)
         for _ in range(warm + 1):
-            u = ctrl.step(positions=x)
+            with warnings.catch_warnings():
+                # drawn agents may coincide: the warning that they are pushed apart is expected
+                warnings.simplefilter("ignore", UnsafeStateWarning)
+                u = ctrl.step(positions=x)
             norm = np.linalg.norm(u, axis=1)
             assert np.all(np.isfinite(u))
             assert np.all(norm <= u_max * (1 + 1e-12))

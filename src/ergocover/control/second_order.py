@@ -185,6 +185,15 @@ class SecondOrderController:
         offset ``d + rho`` in place of ``|r|``), and kept out of the braking segments by
         :func:`~ergocover.control.safety.shapes.braking_clear`. Moving shapes pass their
         ``shape_offsets`` and ``shape_velocities`` to :meth:`step`.
+    kernel
+        ``"numpy"`` (default) or ``"numba"``: the compiled step of
+        :mod:`ergocover.control._numba_second_order` for circles (the law, the tracking and
+        the braking filter in one call; the guard's interventions, the escape fan and the pair
+        filter's work stay numpy). Both agree per step to rounding.
+    blocks
+        With the compiled kernel and circles only, let an engine take whole blocks of steps
+        among static obstacles in one compiled call (:meth:`run_block`); ``False``: one
+        :meth:`step` per step. The results are the same bit for bit.
 
     Examples
     --------

@@ -65,6 +65,20 @@ def braking_length(speed: Any, f_max: float, dt: float) -> Any:
 
     The compiled second-order step (:mod:`ergocover.control._numba_second_order`) compiles
     this function for one agent's speed.
+
+    Parameters
+    ----------
+    speed
+        A speed ``>= 0`` (float) or an array of them.
+    f_max
+        Maximum acceleration.
+    dt
+        Step.
+
+    Returns
+    -------
+    float or numpy.ndarray
+        ``D(v)``, like ``speed``.
     """
     a = f_max * dt
     k = np.floor(speed / a)
