@@ -163,7 +163,21 @@ def assert_team_safe(
     u = res.controls[active[1:]]
     assert np.sqrt((u**2).sum(axis=-1)).max(initial=0.0) <= bound * (1 + 1e-12)
     if not (obstacles_reported and s["cornered"] > 0):
-        assert s["samples_inside_obstacles"] == 0
+        # only a failed (parked) agent can be inside: a moving obstacle may run over an agent
+        # that cannot move, and the engine counts it (docs/method.md); per step, and the
+        # records are a subset of the steps
+        parked_inside = 0
+        if res.obstacle_radii.size:
+            gap = np.sqrt((diff**2).sum(axis=-1)) - res.obstacle_radii
+            parked = (~active & np.all(np.isfinite(x), axis=2))[:, :, None]
+            parked_inside = int((parked & (gap < 0))[1:].any(axis=2).sum())
+        assert s["samples_inside_obstacles"] >= parked_inside
+        if parked_inside == 0 and s["samples_inside_obstacles"]:
+            assert not active.all()  # between records, a failed agent
+            event("a failed agent run over by a moving obstacle, counted")
+        every_step = res.t.size > 1 and np.allclose(np.diff(res.t), res.t[1] - res.t[0])
+        if every_step and res.t[1] - res.t[0] <= 1.0001 * res.summary["dt"]:
+            assert s["samples_inside_obstacles"] == parked_inside
     assert s["samples_outside_domain"] == 0
     assert s["agent_keepout"] == pytest.approx(keep)
     if not (reported and s["pair_conflicts"] > 0):
