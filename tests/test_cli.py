@@ -517,3 +517,23 @@ def test_disk_full_while_drawing_says_what_was_written(tmp_path: Path, result_di
         assert not [p for p in (disk / "run").iterdir() if p.name.startswith(".")]
         case = "disk full while drawing the figures"
         record_row(case, "drawing the figures failed", r.stderr, tmp_path)
+
+
+def test_a_first_step_that_compiles_is_announced(capsys: pytest.CaptureFixture[str]) -> None:
+    # a run whose first step has not finished after the delay says it is compiling; one that
+    # has stepped says nothing (the real delay is 3 s; the first compile takes 1-2 minutes)
+    import time
+    from types import SimpleNamespace
+
+    from ergocover.cli import _CompileNotice
+
+    waiting = SimpleNamespace(done=0)
+    notice = _CompileNotice(waiting, True, after=0.01)
+    time.sleep(0.3)
+    notice.cancel()
+    assert "compiling the numba kernels" in capsys.readouterr().err
+    stepping = SimpleNamespace(done=5)
+    _CompileNotice(stepping, True, after=0.01)
+    _CompileNotice(waiting, False, after=0.01)  # quiet, or the numpy engine
+    time.sleep(0.3)
+    assert capsys.readouterr().err == ""

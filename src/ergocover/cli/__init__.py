@@ -76,6 +76,34 @@ class _Progress:
             sys.stderr.write("\n")
 
 
+class _CompileNotice:
+    """A line on stderr when the first step has not finished after a few seconds.
+
+    On a machine where the numba kernels are not cached yet, the first step compiles them
+    (1-2 minutes, once): without a word the run would look hung.
+    """
+
+    def __init__(self, sim: Any, enabled: bool, after: float = 3.0) -> None:
+        import threading
+
+        self.sim = sim
+        self.timer = threading.Timer(after, self._fire)
+        self.timer.daemon = True
+        if enabled:
+            self.timer.start()
+
+    def _fire(self) -> None:
+        if self.sim.done == 0:
+            sys.stderr.write(
+                "note: compiling the numba kernels for this machine (the first run only, "
+                "1-2 minutes; they are cached, later runs start at once)\n"
+            )
+            sys.stderr.flush()
+
+    def cancel(self) -> None:
+        self.timer.cancel()
+
+
 def _check_memory(problem: Any) -> None:
     from ergocover.api import check_run_memory
 
@@ -280,14 +308,18 @@ def run(
     if resume is None:
         # the resolved scenario goes first, so that a checkpoint can always be resumed
         _guard(lambda: sim.save(folder))
-    complete = _guard(  # e.g. the disk fills up under the streamed records
-        lambda: sim.run(
-            progress=progress,
-            stop=flag,
-            checkpoint=save_state,
-            checkpoint_every=every,
+    notice = _CompileNotice(sim, not quiet and getattr(problem.controller, "kernel", "") == "numba")
+    try:
+        complete = _guard(  # e.g. the disk fills up under the streamed records
+            lambda: sim.run(
+                progress=progress,
+                stop=flag,
+                checkpoint=save_state,
+                checkpoint_every=every,
+            )
         )
-    )
+    finally:
+        notice.cancel()
     progress.close()
     _signals.defer()  # the result files are written whole, then the signal acts
     from ergocover.sim.coverage import with_coverage  # the share seen by the sensors
