@@ -198,10 +198,8 @@ def test_an_interrupted_run_with_blocks_resumes_bit_for_bit() -> None:
     ("name", "overrides"),
     [
         ("paper-dynamic", ["simulation.duration=0.2"]),  # moving obstacles
-        (
-            "agent-failure",
-            ["simulation.duration=0.2", "events=[{time: 0.1, kind: fail, agent: 0}]"],
-        ),
+        # an agent that joins only at the end: not every agent is active before
+        ("paper-fig3", ["simulation.duration=0.2", "events=[{time: 0.2, kind: join}]"]),
         (
             "paper-fig7",  # second order among moving obstacles
             [
@@ -209,10 +207,6 @@ def test_an_interrupted_run_with_blocks_resumes_bit_for_bit() -> None:
                 "obstacles=[{center: [0.5, 0.5], radius: 0.1, motion: {kind: sinusoid, "
                 "amplitude: [0.1, 0.0], period: [2.0, 1.0], phase: [0.0, 0.0]}}]",
             ],
-        ),
-        (
-            "swarm-16-second-order",  # second order with a failure event
-            ["simulation.duration=0.2", "events=[{time: 0.1, kind: fail, agent: 0}]"],
         ),
         ("paper-fig7", ["simulation.duration=0.2", "simulation.engine=numpy"]),
         ("u-trap", ["simulation.duration=0.2", "simulation.engine=auto"]),  # shapes
@@ -270,4 +264,42 @@ def test_second_order_blocks_leave_a_margin_exit_to_the_per_step_path() -> None:
     fast, slow = runs
     assert fast.ctrl.stats.margin_exits > 0
     assert 0 < fast.block_steps < fast.steps
+    _assert_same(fast, slow)
+
+
+EVENTS = [
+    ("paper-fig3", ["simulation.duration=1.0", "events=[{time: 0.5, kind: fail, agent: 0}]"]),
+    (
+        "paper-fig3",
+        [
+            "simulation.duration=1.0",
+            "simulation.record_every=7",
+            "events=[{time: 0.25, kind: fail, agent: 2}, {time: 0.5, kind: fail, agent: 0}]",
+        ],
+    ),
+    ("paper-fig3", ["simulation.duration=1.0", "events=[{time: 0.3, kind: join}]"]),
+    (
+        "swarm-16-second-order",
+        ["simulation.duration=1.0", "events=[{time: 0.5, kind: fail, agent: 3}]"],
+    ),
+    ("swarm-16-second-order", ["simulation.duration=1.0", "events=[{time: 0.3, kind: join}]"]),
+]
+
+
+@pytest.mark.parametrize(
+    ("name", "overrides"), EVENTS, ids=["fail", "fails-every7", "join", "fail-2nd", "join-2nd"]
+)
+def test_blocks_run_between_events_while_every_agent_is_active(
+    name: str, overrides: list[str]
+) -> None:
+    # before a failure (and after a join) every agent is active: those steps run in blocks,
+    # which end before each event's step; the rest takes the per-step path
+    fast = _run(_problem(name, overrides, True))
+    slow = _run(_problem(name, overrides, False))
+    assert 0 < fast.block_steps < fast.steps
+    events = [e.step for e in fast.problem.events]
+    if "fail" in overrides[-1]:
+        assert fast.block_steps < min(events)  # none after the first failure
+    else:
+        assert fast.block_steps > fast.steps - min(events) - 64  # after the join
     _assert_same(fast, slow)

@@ -334,6 +334,11 @@ class Simulation:
             out = np.minimum(out, it.shape.distance(pts))
         return out.reshape(n_steps, n_agents)
 
+    def _may_block(self) -> bool:
+        """With events: whether the next steps may run in compiled blocks (every agent active,
+        none failed or waiting to join)."""
+        return bool(self.active.all()) and not self.pending.size
+
     def _parked(self, velocities: bool = False) -> FloatArray | None:
         """Positions (or velocities) of failed agents (inactive, but placed), or ``None``."""
         if not self._events:
@@ -499,10 +504,11 @@ class Simulation:
         r_shp = rows["shape_offsets"] if shapes_moving else r_pos
         # the step of the next record: 0, every, 2 every, ... and always the last step
         due = min(self.k * every, n_steps)
-        # the compiled engine loop: static circles, every agent active (both orders)
+        # the compiled engine loop: static circles, every agent active (both orders); with
+        # events, between them, while every agent is active and no join waits
+        event_steps = np.array(sorted(self._events), dtype=np.int64)
         blocks = (
-            everyone
-            and not moving
+            not moving
             and n_sh == 0
             and isinstance(dyn, DoubleIntegrator if second else SingleIntegrator)
             and bool(getattr(ctrl, "runs_blocks", False))
@@ -529,9 +535,13 @@ class Simulation:
                 if stop is not None and stop.stop:
                     break
                 i = self.done
-                if blocks and i >= retry:
+                if blocks and i >= retry and (everyone or self._may_block()):
                     # a block ends where the per-step path does something between steps
                     limit = min(n_steps - i, block - self._nbuf, window - i % window)
+                    if not everyone:  # the steps after which events apply take the full path
+                        later = event_steps[np.searchsorted(event_steps, i + 1) :]
+                        if later.size:
+                            limit = min(limit, int(later[0]) - i - 1)
                     if progress is not None:
                         limit = min(limit, progress_every - i % progress_every)
                     if checkpoint is not None and checkpoint_every:
@@ -541,7 +551,12 @@ class Simulation:
                     if second:
                         v = self.v if self.v.flags.c_contiguous else np.ascontiguousarray(self.v)
                         rec["v"] = v
-                    taken, k_next = ctrl.run_block(x, limit, rec)  # type: ignore[attr-defined]
+                    taken = 0
+                    k_next = self.k
+                    if limit > 0:
+                        taken, k_next = ctrl.run_block(x, limit, rec)  # type: ignore[attr-defined]
+                    if taken and "agent_active" in buf.rows:
+                        buf.rows["agent_active"][self.k - buf.base : k_next - buf.base] = True
                     if taken:
                         self.block_steps += taken
                         self.x = x
@@ -560,10 +575,11 @@ class Simulation:
                         )
                         backoff = 1
                         continue
-                    # the next step needs the full path (agents close to each other or to an
-                    # obstacle): try again after a while, later each time it fails again
-                    retry = i + backoff
-                    backoff = min(2 * backoff, 64)
+                    if limit > 0:
+                        # the next step needs the full path (agents close to each other or to
+                        # an obstacle): try again after a while, later each time it fails again
+                        retry = i + backoff
+                        backoff = min(2 * backoff, 64)
                 t = i * dt
                 if remask_every is not None and i % remask_every == 0 and i > 0:
                     self._remask(t)
