@@ -51,8 +51,29 @@ CASES = [
             " {center: [0.7, 0.2], radius: 0.08}, {center: [0.3, 0.8], radius: 0.05}]",
         ],
     ),
+    ("paper-dynamic", ["simulation.duration=1.0"]),  # moving obstacles
+    ("paper-dynamic", ["simulation.duration=1.0", "simulation.record_every=9"]),
+    ("dynamic-random", ["simulation.duration=1.0"]),  # moving, the target re-masked
+    (
+        # a crowd among moving obstacles: the moving filter and the pair filter act (numpy)
+        "paper-dynamic",
+        ["simulation.duration=0.3", "agents.positions=null", "agents.count=60"],
+    ),
 ]
-IDS = ["fig3", "fig3-every7", "fig3-every64", "fig4", "fig9", "swarm-32", "fig3-3d", "crowd"]
+IDS = [
+    "fig3",
+    "fig3-every7",
+    "fig3-every64",
+    "fig4",
+    "fig9",
+    "swarm-32",
+    "fig3-3d",
+    "crowd",
+    "dynamic",
+    "dynamic-every9",
+    "dynamic-random",
+    "dynamic-crowd",
+]
 
 
 def _problem(name: str, overrides: list[str], blocks: bool) -> Problem:
@@ -84,7 +105,14 @@ def test_blocks_equal_one_step_at_a_time(name: str, overrides: list[str]) -> Non
     assert slow.block_steps == 0
     # the fast path really ran, and the per-step path took the rest
     assert fast.block_steps > 0
-    assert fast.block_steps == fast.steps
+    if fast.problem.moving:
+        # the steps where the moving-obstacle filter or the pair filter acts run per step
+        if len(fast.x) == 60:  # a crowd: pairs within reach most of the time
+            assert fast.block_steps < fast.steps and fast.ctrl.stats.pair_acted > 0
+        else:
+            assert fast.block_steps > 0.5 * fast.steps
+    else:
+        assert fast.block_steps == fast.steps
     if name == "swarm-32":
         # pairs within the pair filter's reach: the compiled filter ran inside the blocks
         assert fast.ctrl.stats.pair_acted > 0
@@ -197,7 +225,6 @@ def test_an_interrupted_run_with_blocks_resumes_bit_for_bit() -> None:
 @pytest.mark.parametrize(
     ("name", "overrides"),
     [
-        ("paper-dynamic", ["simulation.duration=0.2"]),  # moving obstacles
         # an agent that joins only at the end: not every agent is active before
         ("paper-fig3", ["simulation.duration=0.2", "events=[{time: 0.2, kind: join}]"]),
         (

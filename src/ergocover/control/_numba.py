@@ -1505,7 +1505,9 @@ class NumbaStep:
             ``(3,)`` pair filter counts (acted, held, conflicts), added to.
         rec
             The engine's buffers and counters: ``every, done, n_steps, k, base, cap, u_sum,
-            r_t, r_pos, r_ctl, r_phi, bx, bu, brec, j0``.
+            r_t, r_pos, r_ctl, r_phi, bx, bu, brec, j0``; among moving obstacles also the
+            step's centres ``c_now`` and the next ones ``c_next`` ``(steps, M, n)``, and the
+            buffers of the records' and the bookkeeping's centres ``r_cen`` and ``bc``.
 
         Returns
         -------
@@ -1518,6 +1520,11 @@ class NumbaStep:
         m = self.modes
         clock = np.array([metric.agent_time, metric.time])
         u = np.empty((self.n_agents, self.ndim))
+        moving = "c_now" in rec
+        none3 = np.empty((1, centers.shape[0], self.ndim))
+        c_now = rec["c_now"] if moving else none3
+        c_next = rec["c_next"] if moving else none3
+        traj_save = np.empty((m, metric.trajectory_sum.size // m)) if moving else self.tmp
         done, k = _block(
             x,
             steps,
@@ -1579,6 +1586,13 @@ class NumbaStep:
             rec["bu"],
             rec["brec"],
             rec["j0"],
+            moving,
+            c_now,
+            c_next,
+            rec.get("r_cen", none3),
+            rec.get("bc", none3),
+            np.empty((self.n_agents, self.ndim)),
+            traj_save,
         )
         metric.agent_time = float(clock[0])
         metric.time = float(clock[1])
@@ -1652,6 +1666,13 @@ def _block_entry(token: int):
         bu,
         brec,
         j0,
+        moving,
+        c_now,
+        c_next,
+        r_cen,
+        bc,
+        v_buf,
+        traj_save,
     ):
         """Up to ``steps`` first-order steps with their records; returns ``(steps done, k)``.
 
@@ -1662,6 +1683,12 @@ def _block_entry(token: int):
         step, the same record. The loop stops *before*
         a step where a test fails (the caller takes that step on the full path) and *after*
         the record that fills the record window.
+
+        Among moving obstacles (``moving``; the step's centres ``c_now[s]`` and the next ones
+        ``c_next[s]``) each step is the law's bounded control, then the compiled test that the
+        moving-obstacle filter has nothing to do (:func:`moving_is_clear`); a step that fails
+        it, or whose pairs come within the pair filter's reach, is undone (the sums restored
+        from ``traj_save``) and left to the full path.
         """
         if token < 0:  # never; see _sources_hash
             return 0, k0
@@ -1681,6 +1708,8 @@ def _block_entry(token: int):
                         finite = False
             if not finite:
                 break
+            if moving:
+                centers = c_now[s]
             steered = 0
             if guard:
                 # agents in a keep-out margin are steered out, as check_state decides; any
@@ -1691,8 +1720,9 @@ def _block_entry(token: int):
             # measured pairs closer than the keep-out: the per-step path pushes them apart
             if pair_keep > 0.0 and not _apart(x, floor_sq):
                 break
-            agent_time = agent_time + n_dt
-            time = time + dt
+            if moving:
+                traj_save[:, :] = traj
+            step_time = agent_time + n_dt
             _step(
                 x,
                 omega1,
@@ -1703,7 +1733,7 @@ def _block_entry(token: int):
                 lam,
                 mu,
                 traj,
-                agent_time,
+                step_time,
                 dt,
                 tmp,
                 g,
@@ -1716,7 +1746,7 @@ def _block_entry(token: int):
                 inter,
                 code,
                 use_avoid,
-                safety,
+                0 if moving else safety,
                 u_max,
                 upper,
                 keepout,
@@ -1724,8 +1754,12 @@ def _block_entry(token: int):
                 u,
                 counts,
             )
-            for c in range(total.shape[0]):
-                total[c] += counts[c]
+            if moving:
+                # the moving-obstacle filter's nothing-to-do test (its wall reflection kept)
+                if not moving_is_clear(x, u, dt, upper, c_next[s], keepout, v_buf):
+                    traj[:, :] = traj_save
+                    break
+                u[:, :] = v_buf
             if steered:
                 # FirstOrderController._steer_out: the outward normal at the bound, without the
                 # components that would leave the box
@@ -1736,8 +1770,10 @@ def _block_entry(token: int):
                             e = speed * steer_dir[j, i]
                             end = x[j, i] + e * dt
                             u[j, i] = 0.0 if (end < 0.0 or end > upper[i]) else e
-                exits[0] += steered
             if pair_keep > 0.0 and not pairs_are_apart(x, u, dt, pair_keep * inflate):
+                if moving:
+                    traj[:, :] = traj_save  # the pair filter among moving obstacles is numpy
+                    break
                 # the pair filter, as the per-step path runs it (the same compiled rounds)
                 pair_stats[2] += _team_filter(x, u, dt, pair_keep, inflate, rounds, scale)
                 acted = 0
@@ -1751,6 +1787,12 @@ def _block_entry(token: int):
                     for j in range(n_agents):
                         for i in range(ndim):
                             u[j, i] = u[j, i] * scale[j]
+            # the step is taken: its time and counts
+            agent_time = step_time
+            time = time + dt
+            for c in range(total.shape[0]):
+                total[c] += counts[c]
+            exits[0] += steered
             for j in range(n_agents):
                 for i in range(ndim):
                     x[j, i] = x[j, i] + u[j, i] * dt
@@ -1759,6 +1801,8 @@ def _block_entry(token: int):
             jj = j0 + s
             bx[jj] = x
             bu[jj] = u
+            if moving:
+                bc[jj] = c_next[s]
             brec[jj] = k if recorded else -1
             if every != 1:
                 u_sum += u
@@ -1766,6 +1810,8 @@ def _block_entry(token: int):
                 r = k - base
                 r_t[r] = done * dt
                 r_pos[r] = x
+                if moving:
+                    r_cen[r] = c_next[s]
                 if every == 1:
                     r_ctl[r] = u
                 else:

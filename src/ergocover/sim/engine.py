@@ -508,7 +508,7 @@ class Simulation:
         # events, between them, while every agent is active and no join waits
         event_steps = np.array(sorted(self._events), dtype=np.int64)
         blocks = (
-            not moving
+            not (moving and second)
             and n_sh == 0
             and isinstance(dyn, DoubleIntegrator if second else SingleIntegrator)
             and bool(getattr(ctrl, "runs_blocks", False))
@@ -527,6 +527,8 @@ class Simulation:
             "brec": brec,
             "r_vel": r_vel,
             "bv": bv,
+            "r_cen": r_cen,
+            "bc": bc,
         }
         retry, backoff = 0, 1
         t_start = time.perf_counter()
@@ -535,6 +537,9 @@ class Simulation:
                 if stop is not None and stop.stop:
                     break
                 i = self.done
+                t = i * dt
+                if remask_every is not None and i % remask_every == 0 and i > 0:
+                    self._remask(t)
                 if blocks and i >= retry and (everyone or self._may_block()):
                     # a block ends where the per-step path does something between steps
                     limit = min(n_steps - i, block - self._nbuf, window - i % window)
@@ -542,6 +547,8 @@ class Simulation:
                         later = event_steps[np.searchsorted(event_steps, i + 1) :]
                         if later.size:
                             limit = min(limit, int(later[0]) - i - 1)
+                    if remask_every is not None:  # the target is re-masked between blocks
+                        limit = min(limit, remask_every - i % remask_every)
                     if progress is not None:
                         limit = min(limit, progress_every - i % progress_every)
                     if checkpoint is not None and checkpoint_every:
@@ -553,6 +560,12 @@ class Simulation:
                         rec["v"] = v
                     taken = 0
                     k_next = self.k
+                    if limit > 0 and moving:
+                        # the obstacles' centres over the block, as the per-step path takes them
+                        assert motion is not None
+                        times = [(i + j) * dt for j in range(limit)]
+                        rec["c_now"] = np.array([motion.centers(tj) for tj in times])
+                        rec["c_next"] = np.array([motion.centers(tj + dt) for tj in times])
                     if limit > 0:
                         taken, k_next = ctrl.run_block(x, limit, rec)  # type: ignore[attr-defined]
                     if taken and "agent_active" in buf.rows:
@@ -580,9 +593,6 @@ class Simulation:
                         # an obstacle): try again after a while, later each time it fails again
                         retry = i + backoff
                         backoff = min(2 * backoff, 64)
-                t = i * dt
-                if remask_every is not None and i % remask_every == 0 and i > 0:
-                    self._remask(t)
                 if everyone:
                     x = self.x
                     v = self.v
