@@ -227,14 +227,6 @@ def test_an_interrupted_run_with_blocks_resumes_bit_for_bit() -> None:
     [
         # an agent that joins only at the end: not every agent is active before
         ("paper-fig3", ["simulation.duration=0.2", "events=[{time: 0.2, kind: join}]"]),
-        (
-            "paper-fig7",  # second order among moving obstacles
-            [
-                "simulation.duration=0.2",
-                "obstacles=[{center: [0.5, 0.5], radius: 0.1, motion: {kind: sinusoid, "
-                "amplitude: [0.1, 0.0], period: [2.0, 1.0], phase: [0.0, 0.0]}}]",
-            ],
-        ),
         ("paper-fig7", ["simulation.duration=0.2", "simulation.engine=numpy"]),
         ("u-trap", ["simulation.duration=0.2", "simulation.engine=auto"]),  # shapes
         ("paper-fig3", ["simulation.duration=0.2", "simulation.engine=numpy"]),
@@ -247,7 +239,19 @@ def test_worlds_the_blocks_do_not_know_take_every_step_on_the_full_path(
     assert sim.block_steps == 0
 
 
+MOVING_2ND = (
+    "obstacles=[{center: [0.5, 0.5], radius: 0.1, motion: {kind: sinusoid, amplitude: [0.15, "
+    "0.1], period: [2.0, 1.5], phase: [0.0, 0.0]}}, {center: [0.2, 0.3], radius: 0.05}, "
+    "{center: [0.7, 0.25], radius: 0.08, motion: {kind: sinusoid, amplitude: [0.0, 0.1], "
+    "period: [1.0, 1.0], phase: [0.0, 0.0]}}]"
+)
 SECOND_ORDER = [
+    ("paper-fig7", ["simulation.duration=2.0", MOVING_2ND]),  # moving obstacles
+    # a crowd among moving obstacles: steps undone for the pair filter (and the escape fan)
+    (
+        "paper-fig7",
+        ["simulation.duration=1.0", "agents.positions=null", "agents.count=30", MOVING_2ND],
+    ),
     ("paper-fig7", ["simulation.duration=3.0"]),
     ("paper-fig7", ["simulation.duration=1.0", "simulation.record_every=7"]),
     ("paper-fig7", ["simulation.duration=1.0", "avoidance.enabled=false"]),
@@ -268,16 +272,20 @@ SECOND_ORDER = [
 
 
 @pytest.mark.parametrize(
-    ("name", "overrides"), SECOND_ORDER, ids=["fig7", "fig7-every7", "fig7-plain", "swarm16", "3d"]
+    ("name", "overrides"),
+    SECOND_ORDER,
+    ids=["moving", "moving-crowd", "fig7", "fig7-every7", "fig7-plain", "swarm16", "3d"],
 )
 def test_second_order_blocks_equal_one_step_at_a_time(name: str, overrides: list[str]) -> None:
     fast = _run(_problem(name, overrides, True))
     slow = _run(_problem(name, overrides, False))
     assert slow.block_steps == 0
     assert fast.block_steps > 0.5 * fast.steps
-    if name == "swarm-16-second-order":
+    if name == "swarm-16-second-order" or len(fast.x) == 30:
         # the numpy pair filter acted on the steps the blocks left to the per-step path
         assert fast.ctrl.stats.pair_acted > 0 and fast.block_steps < fast.steps
+    if fast.problem.moving:
+        assert fast.ctrl.stats.tracking > 0 and fast.ctrl.stats.filter_acted > 0
     _assert_same(fast, slow)
 
 

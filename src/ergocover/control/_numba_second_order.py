@@ -675,8 +675,18 @@ def _block_entry(token: int):
         bv,
         brec,
         j0,
+        moving,
+        c_now,
+        c_vel,
+        c_speeds,
+        c_next,
+        r_cen,
+        bc,
+        traj_save,
+        p_save,
+        tracked_save,
     ):
-        """Up to ``steps`` second-order steps among static circles with their records.
+        """Up to ``steps`` second-order steps among circles with their records.
 
         Each step is the per-step path's when the compiled step takes it whole (status 0)
         and the pair filter has nothing to do (:func:`team_is_apart` on the measured state,
@@ -685,6 +695,10 @@ def _block_entry(token: int):
         same record. The loop stops *before* any other step (the caller takes it on the full
         path) and *after* the record that fills the record window. Returns
         ``(steps done, k)``.
+
+        Among moving obstacles (``moving``) step ``s`` takes the centres ``c_now[s]``, their
+        velocities ``c_vel[s]`` and speeds ``c_speeds[s]``, and records ``c_next[s]``; a step
+        the compiled step hands to the numpy escape fan (status 2) is undone.
         """
         if token < 0:  # never; see _sources_hash
             return 0, k0
@@ -701,14 +715,18 @@ def _block_entry(token: int):
                         finite = False
             if not finite:
                 break
+            if moving:
+                centers = c_now[s]
+                ovel = c_vel[s]
+                speeds = c_speeds[s]
             near = (
                 pair_keep > 0.0 and n_agents > 1 and not team_is_apart(x, v, f_max, dt, pair_keep)
             )
-            if near:  # the step may yet need the numpy pair filter: keep what it changes
-                traj_was = traj.copy()
-                p_was = p_state.copy()
-                tracked_was = tracked.copy()
-                request_was = request[0]
+            request_was = request[0]
+            if near or moving:  # the step may yet need numpy: keep what it changes
+                traj_save[:, :] = traj
+                p_save[:, :] = p_state
+                tracked_save[:] = tracked
             status = _step(
                 x,
                 v,
@@ -738,7 +756,7 @@ def _block_entry(token: int):
                 epsilon,
                 ovel,
                 speeds,
-                False,
+                moving,
                 use_avoid,
                 p_state,
                 tracked,
@@ -747,13 +765,14 @@ def _block_entry(token: int):
                 counts,
                 request,
             )
-            if status != 0:  # 1: declined before changing anything (2 needs moving circles)
+            if status == 1:  # declined before changing anything
                 break
-            if near and not pairs_are_safe(x, v, out, f_max, dt, pair_keep):
-                # the pair filter acts: undo the step's law, the caller takes the full path
-                traj[:, :] = traj_was
-                p_state[:, :] = p_was
-                tracked[:] = tracked_was
+            if status == 2 or (near and not pairs_are_safe(x, v, out, f_max, dt, pair_keep)):
+                # the escape fan or the pair filter acts: undo the step's law, the caller takes
+                # the full path
+                traj[:, :] = traj_save
+                p_state[:, :] = p_save
+                tracked[:] = tracked_save
                 request[0] = request_was
                 break
             agent_time = agent_time + n_dt
@@ -770,6 +789,8 @@ def _block_entry(token: int):
             bx[jj] = x
             bu[jj] = out
             bv[jj] = v
+            if moving:
+                bc[jj] = c_next[s]
             brec[jj] = k if recorded else -1
             if every != 1:
                 u_sum += out
@@ -778,6 +799,8 @@ def _block_entry(token: int):
                 r_t[r] = done * dt
                 r_pos[r] = x
                 r_vel[r] = v
+                if moving:
+                    r_cen[r] = c_next[s]
                 if every == 1:
                     r_ctl[r] = out
                 else:
@@ -844,7 +867,9 @@ def run_block(
         ``(5,)`` counts of :func:`step`, added to.
     rec
         The engine's buffers and counters: ``every, done, n_steps, k, base, cap, u_sum, r_t,
-        r_pos, r_vel, r_ctl, r_phi, bx, bu, bv, brec, j0``.
+        r_pos, r_vel, r_ctl, r_phi, bx, bu, bv, brec, j0``; among moving obstacles (``moving``
+        in ``geometry``) also ``c_now``, ``c_vel``, ``c_speeds`` and ``c_next`` over the
+        block's steps and the centres' buffers ``r_cen`` and ``bc``.
 
     Returns
     -------
@@ -857,6 +882,12 @@ def run_block(
     m = buf.modes
     clock = np.array([metric.agent_time, metric.time])
     buf.request[0] = max_request
+    moving = bool(_moving) and "c_now" in rec
+    none3 = np.zeros((1, centers.shape[0], n))
+    c_now = rec["c_now"] if moving else none3
+    c_vel = rec["c_vel"] if moving else none3
+    c_speeds = rec["c_speeds"] if moving else np.zeros((1, centers.shape[0]))
+    c_next = rec["c_next"] if moving else none3
     done, k = _block(
         x,
         v,
@@ -918,6 +949,16 @@ def run_block(
         rec["bv"],
         rec["brec"],
         rec["j0"],
+        moving,
+        c_now,
+        c_vel,
+        c_speeds,
+        c_next,
+        rec.get("r_cen", none3),
+        rec.get("bc", none3),
+        np.empty_like(buf.tmp),
+        np.empty((n_agents, n)),
+        np.empty(n_agents, dtype=np.int64),
     )
     metric.agent_time = float(clock[0])
     metric.time = float(clock[1])

@@ -876,7 +876,7 @@ class SecondOrderController:
         return self.blocks and self.kernel == "numba" and self.shapes is None
 
     def run_block(self, x: FloatArray, steps: int, rec: dict[str, Any]) -> tuple[int, int]:
-        """Take up to ``steps`` steps among static circles inside compiled code (engines only).
+        """Take up to ``steps`` steps among circles inside compiled code (engines only).
 
         The engine's fast path with every agent active: whole blocks of steps, with their
         records, run in one compiled call
@@ -884,8 +884,8 @@ class SecondOrderController:
         per block. Each step is exactly the step :meth:`step` would take: the block stops
         *before* any step where the per-step path would do more than the compiled step (an
         agent in a keep-out margin, inside, outside the box or above the speed cap, a pair
-        within the pair filter's reach, a non-finite state). The engine takes that step with
-        :meth:`step`.
+        within the pair filter's reach, a non-finite state; among moving obstacles also a step
+        that needs the numpy escape fan, undone). The engine takes that step with :meth:`step`.
 
         Parameters
         ----------
@@ -895,7 +895,8 @@ class SecondOrderController:
             Most steps to take.
         rec
             The engine's record buffers and counters, with the velocities ``rec["v"]``
-            (C-contiguous, advanced in place; see
+            (C-contiguous, advanced in place) and, among moving obstacles, their centres and
+            velocities over the block (see
             :func:`~ergocover.control._numba_second_order.run_block`).
 
         Returns
@@ -925,6 +926,7 @@ class SecondOrderController:
             from ergocover.control import _numba
 
             fn = self._phi_numba = _numba.CompiledPhi(self.basis.lambdas)
+        moving = "c_now" in rec and bool(self.avoidance)
         geometry = self._kernel_geometry(obs.centers, obs, None)
         v_cap = float(self.scaling.v_max)
         total = np.zeros(5, dtype=np.int64)
@@ -937,7 +939,7 @@ class SecondOrderController:
             self.metric,
             fn,
             (self.dt, self.f_max, self.damping, self.gain, v_cap, self.scaling.epsilon),
-            (*geometry, False, use_avoid),
+            (*geometry, moving, use_avoid),
             p_state,
             tracked,
             self.stats.max_request,

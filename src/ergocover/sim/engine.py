@@ -504,12 +504,11 @@ class Simulation:
         r_shp = rows["shape_offsets"] if shapes_moving else r_pos
         # the step of the next record: 0, every, 2 every, ... and always the last step
         due = min(self.k * every, n_steps)
-        # the compiled engine loop: static circles, every agent active (both orders); with
-        # events, between them, while every agent is active and no join waits
+        # the compiled engine loop: circles, every agent active (both orders); with events,
+        # between them, while every agent is active and no join waits
         event_steps = np.array(sorted(self._events), dtype=np.int64)
         blocks = (
-            not (moving and second)
-            and n_sh == 0
+            n_sh == 0
             and isinstance(dyn, DoubleIntegrator if second else SingleIntegrator)
             and bool(getattr(ctrl, "runs_blocks", False))
         )
@@ -566,6 +565,10 @@ class Simulation:
                         times = [(i + j) * dt for j in range(limit)]
                         rec["c_now"] = np.array([motion.centers(tj) for tj in times])
                         rec["c_next"] = np.array([motion.centers(tj + dt) for tj in times])
+                        if second:  # and their velocities, for the braking filter
+                            vel = [motion.velocities(tj) for tj in times]
+                            rec["c_vel"] = np.array(vel)
+                            rec["c_speeds"] = np.array([np.linalg.norm(w, axis=1) for w in vel])
                     if limit > 0:
                         taken, k_next = ctrl.run_block(x, limit, rec)  # type: ignore[attr-defined]
                     if taken and "agent_active" in buf.rows:
