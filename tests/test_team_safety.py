@@ -928,7 +928,12 @@ def test_agent_failure_scenario_keeps_distance_from_failed_agents() -> None:
 # ----------------------------------------------------------------------------- built-in swarms
 @pytest.mark.parametrize(
     ("name", "engine"),
-    [("swarm-32", "numpy"), ("swarm-32", "numba"), ("swarm-16-second-order", "numpy")],
+    [
+        ("swarm-32", "numpy"),
+        ("swarm-32", "numba"),
+        ("swarm-16-second-order", "numpy"),
+        ("swarm-16-second-order", "numba"),
+    ],
 )
 def test_swarm_scenarios_are_safe(name: str, engine: str) -> None:
     if engine == "numba":
@@ -939,7 +944,7 @@ def test_swarm_scenarios_are_safe(name: str, engine: str) -> None:
         [
             f"simulation.duration={duration}",
             "simulation.record_every=1",
-            f"simulation.engine={engine}",  # the default (auto) is numba for first order
+            f"simulation.engine={engine}",  # the default (auto) is numba for both orders
         ],
     )
     assert s.description
