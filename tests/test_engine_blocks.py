@@ -285,7 +285,8 @@ def test_second_order_blocks_equal_one_step_at_a_time(name: str, overrides: list
         # the numpy pair filter acted on the steps the blocks left to the per-step path
         assert fast.ctrl.stats.pair_acted > 0 and fast.block_steps < fast.steps
     if fast.problem.moving:
-        assert fast.ctrl.stats.tracking > 0 and fast.ctrl.stats.filter_acted > 0
+        assert fast.ctrl.stats.tracking > 0  # type: ignore[attr-defined]
+        assert fast.ctrl.stats.filter_acted > 0
     _assert_same(fast, slow)
 
 

@@ -82,8 +82,8 @@ print("numba loaded:", any(m.split(".")[0] == "numba" for m in sys.modules))
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert lines[0] == "norms 1.0 1.0"  # the baseline law runs at full speed
-    assert lines[1].startswith("refused: the 'numba' step kernel needs the optional numba")
-    assert "pip install 'ergocover[fast]'" in lines[1] and "'numpy' kernel" in lines[1]
+    assert lines[1].startswith("refused: the 'numba' step kernel needs numba")
+    assert "pip install numba" in lines[1] and "'numpy' kernel" in lines[1]
     assert lines[2] == "numba loaded: False"
 
 
@@ -138,5 +138,5 @@ def test_cli_runs_on_numpy_and_refuses_numba_engine(tmp_path: Path) -> None:
     r = _python(CLI, "run", "paper-fig3", *short, "--set", "simulation.engine=numba", cwd=tmp_path)
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert r.stderr.startswith("error: ") and "Traceback" not in r.stderr
-    assert "numba" in r.stderr and "ergocover[fast]" in r.stderr
+    assert "numba" in r.stderr and "pip install numba" in r.stderr
     assert not (tmp_path / "out").exists()  # refused before anything was written

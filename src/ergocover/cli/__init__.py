@@ -394,6 +394,18 @@ def run(
                 "way to a moving obstacle; see summary.json and docs/method.md",
                 err=True,
             )
+        cornered = s["cornered"]
+        if cornered and not inside:
+            margins = problem.obstacles.margins
+            margin = float(margins.min()) if margins.size else math.inf
+            within = clear is not None and math.isfinite(margin) and clear < margin
+            typer.echo(
+                f"warning: {cornered} agent-steps cornered (no candidate the safety filter "
+                f"could prove clear of the moving obstacles); min clearance {clear:.4g}"
+                + (f", inside the margin {margin:g}" if within else "")
+                + "; see 'Moving obstacles' in docs/method.md",
+                err=True,
+            )
         below = s["samples_below_agent_keepout"]
         if below:
             # the documented exception among moving obstacles (docs/method.md): never silent

@@ -55,6 +55,7 @@ register_jitable(braking.braking_length)
 FloatArray = NDArray[np.float64]
 
 _BRAKE_TOL = _tolerances.BRAKE_TOL
+_PAIR_INFLATE = _tolerances.PAIR_INFLATE
 _HEAD_ON_TOL = _tolerances.HEAD_ON_TOL
 
 
@@ -401,9 +402,9 @@ def pairs_are_safe(x, v, u, f_max, dt, keep):
     path (this step, then full braking from ``v + u dt``, :func:`~ergocover.control.safety.
     team.braking_path`) and the closest approach of each candidate pair over the segments of
     its relative path (:func:`~ergocover.control.safety.team.segment_distance`). ``True``
-    when every candidate pair stays at least ``keep (1 + 1e-12)`` apart: then no pair is
-    bad in the filter's first round and it returns the controls as they are. ``False``: run
-    the filter.
+    when every candidate pair stays at least ``min(keep, |r|) (1 + 1e-12)`` apart (a pair
+    measured closer than ``keep`` may not come closer): then no pair is bad in the filter's
+    first round and it returns the controls as they are. ``False``: run the filter.
 
     Parameters
     ----------
@@ -454,7 +455,6 @@ def pairs_are_safe(x, v, u, f_max, dt, keep):
             factor = min(cut, vs) / (vs if vs > 0 else 1.0)
             for i in range(n):
                 vel[i] = 0.0 if vs <= cut else vel[i] - factor * vel[i]
-    floor = keep * (1.0 + 1e-12)
     r = np.empty(n)
     w = np.empty(n)
     for c in range(pa.size):
@@ -467,6 +467,8 @@ def pairs_are_safe(x, v, u, f_max, dt, keep):
         bound = keep + reach[ja] + reach[jb]
         if not q < bound * bound * (1.0 + 1e-12):
             continue
+        # the filter's limit: the keep-out, or for a pair already closer, its distance now
+        floor = min(keep, math.sqrt(q)) * (1.0 + 1e-12)
         for k in range(steps + 1):
             ww = 0.0
             rw = 0.0
@@ -705,6 +707,10 @@ def _block_entry(token: int):
         n_agents, ndim = x.shape
         agent_time = clock[0]
         time = clock[1]
+        # SecondOrderController._check_pairs' floor (keep-out (1 - 1e-9)), from the inflated
+        # keep-out, a little above it: the block never keeps a step the per-step path warns on
+        floor = pair_keep / _PAIR_INFLATE * (1.0 - 1e-9) * (1.0 + 1e-12)
+        floor_sq = floor * floor * (1.0 + 1e-12)
         k = k0
         s = 0
         while s < steps:
@@ -719,6 +725,9 @@ def _block_entry(token: int):
                 centers = c_now[s]
                 ovel = c_vel[s]
                 speeds = c_speeds[s]
+            # a measured pair closer than the keep-out: the per-step path warns about it
+            if pair_keep > 0.0 and n_agents > 1 and not _numba._apart(x, floor_sq):
+                break
             near = (
                 pair_keep > 0.0 and n_agents > 1 and not team_is_apart(x, v, f_max, dt, pair_keep)
             )
@@ -966,3 +975,11 @@ def run_block(
 
 
 state_is_clear = _numba.state_is_clear
+
+
+def measured_apart(x: FloatArray, floor: float) -> bool:
+    """Whether every pair of ``x`` is at least ``floor`` apart (by a relative ``1e-12`` on the
+    squares; a cell grid): no measured pair is closer than the keep-out."""
+    if x.shape[0] < 2:
+        return True
+    return bool(_numba._apart(np.ascontiguousarray(x), floor * floor * (1.0 + 1e-12)))

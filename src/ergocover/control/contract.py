@@ -17,7 +17,7 @@ read private attributes. :func:`check_controller` runs the contract's checks, as
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -124,6 +124,75 @@ class Observation:
 
 
 _FIELD_NAMES = frozenset(f.name for f in fields(Observation))
+
+
+def check_observation(ob: Observation, ndim: int, n_obstacles: int) -> Observation:
+    """Check the optional fields of an observation against the controller's world.
+
+    The positions (and velocities) are checked by each controller; this checks the rest, so
+    that a wrong shape or a NaN is one clear error, not a broadcast error deep in a filter or,
+    worse, a compiled kernel that reads past (or short of) the obstacles it was given.
+
+    Parameters
+    ----------
+    ob
+        The observation.
+    ndim
+        The domain's dimension.
+    n_obstacles
+        The number of circular obstacles (rows of ``obstacle_centers`` and its kin).
+
+    Returns
+    -------
+    Observation
+        ``ob``, with its positions (and velocities) made C-contiguous (the compiled kernels
+        take them as they are).
+
+    Raises
+    ------
+    ValueError
+        A field of the wrong shape, naming it and the shape it must have.
+    NonFiniteStateError
+        A NaN or inf in a field.
+    """
+    from ergocover.core.errors import NonFiniteStateError
+
+    rows = {
+        "obstacle_centers": n_obstacles,
+        "obstacle_velocities": n_obstacles,
+        "next_obstacle_centers": n_obstacles,
+        "parked_agents": None,
+        "parked_velocities": None,
+        "shape_offsets": None,
+        "next_shape_offsets": None,
+        "shape_velocities": None,
+    }
+    for name, count in rows.items():
+        value = getattr(ob, name)
+        if value is None:
+            continue
+        want = f"({count if count is not None else 'K'}, {ndim})"
+        if value.ndim != 2 or value.shape[1] != ndim or (count is not None and len(value) != count):
+            raise ValueError(f"{name} must have shape {want}, got {value.shape}")
+        if not np.all(np.isfinite(value)):
+            raise NonFiniteStateError(
+                f"{name} contain NaN or inf: no control is safe against an obstacle or agent "
+                "whose place is unknown; check the measurements"
+            )
+    pv = ob.parked_velocities
+    if pv is not None and (ob.parked_agents is None or pv.shape != ob.parked_agents.shape):
+        got = None if ob.parked_agents is None else ob.parked_agents.shape
+        raise ValueError(
+            f"parked_velocities must have the shape of parked_agents {got}, got {pv.shape}"
+        )
+    x, v = ob.positions, ob.velocities
+    if x.flags.c_contiguous and (v is None or v.flags.c_contiguous):
+        return ob
+    return replace(
+        ob,
+        positions=np.ascontiguousarray(x),
+        velocities=None if v is None else np.ascontiguousarray(v),
+    )
 
 
 @dataclass

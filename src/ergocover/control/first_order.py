@@ -32,6 +32,7 @@ from ergocover.control.contract import (
     Observation,
     State,
     TeamSize,
+    check_observation,
     load_metric_state,
     metric_state,
 )
@@ -360,6 +361,9 @@ class FirstOrderController:
         x = ob.positions
         if x.ndim != 2 or x.shape[1] != self.basis.ndim:
             raise ValueError(f"positions must have shape (N, {self.basis.ndim}), got {x.shape}")
+        assert self.obstacles is not None
+        ob = check_observation(ob, self.basis.ndim, len(self.obstacles))
+        x = ob.positions
         # a finite sum implies finite entries; only a non-finite sum needs the full check
         if not np.isfinite(x.sum()) and not np.all(np.isfinite(x)):
             raise NonFiniteStateError(
@@ -1275,8 +1279,8 @@ def _import_numba_kernel() -> Any:
     except ImportError as err:
         if err.name is not None and err.name.split(".")[0] == "numba":
             raise ConfigurationError(
-                "the 'numba' step kernel needs the optional numba package; install it with "
-                "`pip install 'ergocover[fast]'`, or use the 'numpy' kernel"
+                "the 'numba' step kernel needs numba, a dependency of ergocover that is not "
+                "importable here; install it with `pip install numba`, or use the 'numpy' kernel"
             ) from None
         raise
     return kernels_numba

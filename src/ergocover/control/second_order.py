@@ -22,6 +22,7 @@ invariant that makes every recorded position safe and inside the domain.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -34,6 +35,7 @@ from ergocover.control.contract import (
     Observation,
     State,
     TeamSize,
+    check_observation,
     load_metric_state,
     metric_state,
 )
@@ -52,12 +54,19 @@ from ergocover.control.safety.team import (
     SlideCheck,
     TeamFilterResult,
     away_directions,
+    close_pairs,
+    pairs_are_apart,
     second_order_team_filter,
 )
 from ergocover.control.speed_scaling import SpeedScaling, compute_s_star, scaled_field
 from ergocover.core._tolerances import PAIR_INFLATE
 from ergocover.core.basis import FourierBasis
-from ergocover.core.errors import ConfigurationError, NonFiniteStateError, UnsafeStateError
+from ergocover.core.errors import (
+    ConfigurationError,
+    NonFiniteStateError,
+    UnsafeStateError,
+    UnsafeStateWarning,
+)
 from ergocover.core.metric import ErgodicMetric
 from ergocover.geometry.obstacles import ObstacleSet
 from ergocover.geometry.shape_fields import normal_field, normal_field_jacobian
@@ -192,8 +201,14 @@ class SecondOrderController:
         filter's work stay numpy). Both agree per step to rounding.
     blocks
         With the compiled kernel and circles only, let an engine take whole blocks of steps
-        among static obstacles in one compiled call (:meth:`run_block`); ``False``: one
-        :meth:`step` per step. The results are the same bit for bit.
+        in one compiled call (:meth:`run_block`); ``False``: one :meth:`step` per step. The
+        results are the same bit for bit.
+    obstacle_max_speeds
+        A bound on each obstacle's speed ``(M,)``. Among moving obstacles the braking filter
+        grows each keep-out ball by the distance its obstacle can cover until the agent is at
+        rest, at the larger of this bound and the obstacle's current speed; ``None``: the
+        current speed only, which holds only for obstacles that do not speed up meanwhile
+        (the engines pass the bounds of the motion models).
 
     Examples
     --------
@@ -239,6 +254,7 @@ class SecondOrderController:
     shapes: ShapeSet | None = None
     kernel: str = "numpy"
     blocks: bool = True
+    obstacle_max_speeds: FloatArray | None = None
     stats: SecondOrderStats = field(default_factory=SecondOrderStats, init=False)
     metric: ErgodicMetric = field(init=False)
     scaling: SpeedScaling = field(init=False)
@@ -274,6 +290,16 @@ class SecondOrderController:
             )
         if self.shapes is not None and not len(self.shapes):
             self.shapes = None
+        if self.obstacle_max_speeds is not None:
+            bounds = np.asarray(self.obstacle_max_speeds, dtype=np.float64).reshape(-1)
+            if bounds.shape != (len(self.obstacles),) or not np.all(
+                np.isfinite(bounds) & (bounds >= 0)
+            ):
+                raise ValueError(
+                    f"obstacle_max_speeds must be {len(self.obstacles)} finite speeds >= 0 (one "
+                    f"per obstacle), got {self.obstacle_max_speeds!r}"
+                )
+            self.obstacle_max_speeds = bounds
         if self.kernel not in KERNELS:
             raise ConfigurationError(
                 f"unknown step kernel {self.kernel!r}; choose one of {', '.join(KERNELS)}"
@@ -285,7 +311,7 @@ class SecondOrderController:
                     "kernel (simulation.engine: numpy) with shaped obstacles or maps"
                 )
             _import_kernel()  # a clear ConfigurationError if numba is not installed
-        cap = default_speed_cap(obs, self.f_max, self.dt, self.shapes)
+        cap = default_speed_cap(obs, self.f_max, self.dt, self.shapes, self.obstacle_max_speeds)
         if self.v_max is None:
             self.v_max = cap
         elif self.avoidance and self.v_max > cap * (1.0 + 1e-9):
@@ -521,7 +547,7 @@ class SecondOrderController:
             self.basis.domain,
             centers if self.avoidance else centers[:0],
             keep,
-            None if (ovel is None or not self.avoidance) else np.linalg.norm(ovel, axis=1),
+            None if (ovel is None or not self.avoidance) else self._obstacle_speeds(ovel),
         )
         if not ok.any():
             return team
@@ -543,6 +569,43 @@ class SecondOrderController:
         )
         changed = np.any(again.controls != u, axis=1)
         return TeamFilterResult(again.controls, changed, again.held, again.conflicts)
+
+    def _check_pairs(self, x: FloatArray, parked: FloatArray | None, kernel: Any) -> None:
+        """Warn about measured pairs closer than the keep-out (and count their agents).
+
+        The pair filter lets such a pair part but not come closer (before, both braked for
+        good); a state like that is outside the guarantee, so it is reported
+        (:class:`~ergocover.core.errors.UnsafeStateWarning`, ``stats.recoveries``).
+        """
+        keep = self.agent_keepout
+        floor = keep * (1.0 - 1e-9)  # the filter keeps PAIR_INFLATE * D; rounding loses a bit
+        n_parked = 0 if parked is None else parked.shape[0]
+        if x.shape[0] + n_parked < 2:
+            return
+        if n_parked == 0:
+            if kernel is not None:
+                if kernel.measured_apart(x, floor):
+                    return
+            elif pairs_are_apart(x, x * 0.0, self.dt, floor):
+                return
+        a, b, d = close_pairs(x, floor, self.basis.domain.upper, parked)
+        if a.size == 0:
+            return
+        if self.on_unsafe != "recover":
+            n = x.shape[0]
+            shown = ", ".join(
+                f"{i} and {'failed agent ' + str(j - n) if j >= n else j} ({dist:.3g} apart)"
+                for i, j, dist in zip(a[:5].tolist(), b[:5].tolist(), d[:5].tolist(), strict=True)
+            )
+            more = f" and {a.size - 5} more pairs" if a.size > 5 else ""
+            warnings.warn(
+                f"measured agents {shown}{more} are closer than their keep-out distance "
+                f"{keep:g} (agent_keepout): the pair filter lets them part but not come closer "
+                "(counted in stats.recoveries); check the measurements",
+                UnsafeStateWarning,
+                stacklevel=3,
+            )
+        self.stats.recoveries += int(np.unique(np.concatenate([a, b[b < x.shape[0]]])).size)
 
     def _with_parked(self, parked: FloatArray) -> tuple[ObstacleSet, SpeedScaling]:
         """Obstacles and speed scaling with the parked agents as balls (cached)."""
@@ -686,9 +749,7 @@ class SecondOrderController:
         gain = np.einsum("psi,psi->ps", flat[:, None, :] - shape_velocities[None], nrm)
         near = d < shapes.margins[None] + shapes.bands[None]
         ok = np.all((d >= shapes.margins[None]) & (~near | (gain >= 0.0)), axis=1)
-        speeds = (
-            None if obstacle_velocities is None else np.linalg.norm(obstacle_velocities, axis=1)
-        )
+        speeds = None if obstacle_velocities is None else self._obstacle_speeds(obstacle_velocities)
         ok &= segment_safe(start, flat, f_max, dt, self.basis.domain, centers, keepout, speeds)
         ok = ok.reshape(b, k)
         score = np.where(ok, np.einsum("bki,bi->bk", cands, v_prop[idx]), -np.inf)
@@ -842,6 +903,21 @@ class SecondOrderController:
         st.speed_caps += int(res.capped.sum())
         return clip_to_bound(res.controls, self.f_max), res.cornered
 
+    def _obstacle_speeds(self, velocities: FloatArray) -> FloatArray:
+        """Speeds ``(M,)`` the braking filter assumes: the current ones, or the bounds if larger.
+
+        Rows past the obstacles (failed agents appended as balls) have no bound but their own
+        speed (zero).
+        """
+        speeds = np.linalg.norm(velocities, axis=1)
+        bounds = self.obstacle_max_speeds
+        if bounds is None:
+            return np.asarray(speeds)
+        m = min(len(bounds), speeds.shape[0])
+        out = speeds.copy()
+        out[:m] = np.maximum(speeds[:m], bounds[:m])
+        return np.asarray(out)
+
     def _kernel_geometry(
         self, centers: FloatArray, obs: ObstacleSet, ovel: FloatArray | None
     ) -> tuple[Any, ...]:
@@ -857,7 +933,7 @@ class SecondOrderController:
         def flat(a: Any) -> FloatArray:
             return np.ascontiguousarray(a, dtype=np.float64)
 
-        speeds = np.zeros(len(obs)) if ovel is None else np.linalg.norm(ovel, axis=1)
+        speeds = np.zeros(len(obs)) if ovel is None else self._obstacle_speeds(ovel)
         out = (
             flat(centers),
             flat(obs.keepout),
@@ -927,6 +1003,8 @@ class SecondOrderController:
 
             fn = self._phi_numba = _numba.CompiledPhi(self.basis.lambdas)
         moving = "c_now" in rec and bool(self.avoidance)
+        if moving:
+            rec["c_speeds"] = np.array([self._obstacle_speeds(w) for w in rec["c_vel"]])
         geometry = self._kernel_geometry(obs.centers, obs, None)
         v_cap = float(self.scaling.v_max)
         total = np.zeros(5, dtype=np.int64)
@@ -1004,6 +1082,10 @@ class SecondOrderController:
                 "positions or velocities contain NaN or inf: no control is safe for an agent "
                 "whose position is unknown; check the measurements"
             )
+        assert self.obstacles is not None
+        ob = check_observation(ob, n, len(self.obstacles))
+        x = ob.positions
+        v = ob.velocities if ob.velocities is not None else v
         self._team.check(x.shape[0])
         obstacle_centers = ob.obstacle_centers
         obstacle_velocities = ob.obstacle_velocities
@@ -1126,7 +1208,7 @@ class SecondOrderController:
                 self.basis.domain,
                 keep_centers,
                 obs.keepout if self.avoidance else obs.keepout[:0],
-                None if (ovel is None or not self.avoidance) else np.linalg.norm(ovel, axis=1),
+                None if (ovel is None or not self.avoidance) else self._obstacle_speeds(ovel),
             )
             self.stats.cornered += int(res.cornered.sum())
             self.stats.filter_acted += int(res.acted.sum())
@@ -1156,8 +1238,9 @@ class SecondOrderController:
                 u[too_fast] = brake[too_fast]
                 self.stats.recoveries += int(too_fast.sum())
         if self.agent_keepout > 0.0:
+            self._check_pairs(x, parked, kernel)
             keepout = obs.keepout if self.avoidance else obs.keepout[:0]
-            speeds = None if (ovel is None or not self.avoidance) else np.linalg.norm(ovel, axis=1)
+            speeds = None if (ovel is None or not self.avoidance) else self._obstacle_speeds(ovel)
             v_cap = float(self.scaling.v_max)
 
             def slide_ok(idx: NDArray[np.intp], v_next: FloatArray) -> NDArray[np.bool_]:
@@ -1173,7 +1256,9 @@ class SecondOrderController:
                     keepout,
                     speeds,
                 )
-                ok &= np.einsum("ni,ni->n", v_next, v_next) <= v_cap * v_cap
+                # a proposal the braking filter scaled onto the cap is there to rounding: a
+                # last-bit test would decide differently for equal proposals in the two kernels
+                ok &= np.einsum("ni,ni->n", v_next, v_next) <= v_cap * v_cap * (1.0 + 1e-12)
                 if shapes is not None:  # and the shapes' (a slide is never undone by them)
                     ok &= self._shapes_clear(start, v_next, shapes, s_off, s_vel)
                 return ok
@@ -1236,14 +1321,18 @@ def _import_kernel() -> Any:
         from ergocover.control import _numba_second_order
     except ImportError as err:
         raise ConfigurationError(
-            "the 'numba' step kernel needs the optional numba package; install it with "
-            "`pip install 'ergocover[fast]'`, or use the 'numpy' kernel"
+            "the 'numba' step kernel needs numba, a dependency of ergocover that is not "
+            "importable here; install it with `pip install numba`, or use the 'numpy' kernel"
         ) from err
     return _numba_second_order
 
 
 def default_speed_cap(
-    obstacles: ObstacleSet, f_max: float, dt: float, shapes: ShapeSet | None = None
+    obstacles: ObstacleSet,
+    f_max: float,
+    dt: float,
+    shapes: ShapeSet | None = None,
+    obstacle_speeds: FloatArray | None = None,
 ) -> float:
     """Largest speed that can brake within ``margin + band`` of every obstacle.
 
@@ -1257,6 +1346,9 @@ def default_speed_cap(
         Control period.
     shapes
         Shaped obstacles and maps, whose margins and bands count too.
+    obstacle_speeds
+        Speed bound of each obstacle ``(M,)`` (``None``: static): a moving obstacle takes away
+        the room it can cover until the agent is at rest.
 
     Returns
     -------
@@ -1265,12 +1357,16 @@ def default_speed_cap(
     """
     from ergocover.control.safety.braking import max_safe_speed
 
-    rooms = [float(r) for r in obstacles.margins + obstacles.bands]
+    speeds = np.zeros(len(obstacles)) if obstacle_speeds is None else obstacle_speeds
+    rooms = [
+        (float(r), float(w))
+        for r, w in zip(obstacles.margins + obstacles.bands, speeds, strict=True)
+    ]
     if shapes is not None:
-        rooms += [float(r) for r in shapes.margins + shapes.bands]
+        rooms += [(float(r), 0.0) for r in shapes.margins + shapes.bands]
     if not rooms:
         return float("inf")
-    return max_safe_speed(min(rooms), f_max, dt)
+    return min(max_safe_speed(r, f_max, dt, w) for r, w in set(rooms))
 
 
 __all__ = [

@@ -113,7 +113,7 @@ def resolve_engine(requested: str, shaped: bool = False) -> tuple[str, str | Non
         import ergocover.control._numba  # noqa: F401  (imports numba)
     except ImportError as err:  # absent, or incompatible with this numpy
         return "numpy", (
-            f"note: numba is not usable ({err}); running the numpy engine, about 5x slower "
+            f"note: numba is not usable ({err}); running the numpy engine, 5-30x slower "
             "(pip install numba, or set simulation.engine: numpy to silence this)"
         )
     return "numba", None
@@ -754,6 +754,8 @@ def build_problem(s: Scenario) -> ScenarioProblem:
             agent_band=s.avoidance.agent_band,
             shapes=world.shapes if len(world.shapes) else None,
             kernel=kernel,
+            # the braking filter grows the keep-out balls at the motion's speed bounds
+            obstacle_max_speeds=motion.max_speeds if motion.moving else None,
         )
         dynamics = DoubleIntegrator()
         v0 = np.zeros_like(x0) if ag.velocities is None else np.asarray(ag.velocities, np.float64)

@@ -566,9 +566,7 @@ class Simulation:
                         rec["c_now"] = np.array([motion.centers(tj) for tj in times])
                         rec["c_next"] = np.array([motion.centers(tj + dt) for tj in times])
                         if second:  # and their velocities, for the braking filter
-                            vel = [motion.velocities(tj) for tj in times]
-                            rec["c_vel"] = np.array(vel)
-                            rec["c_speeds"] = np.array([np.linalg.norm(w, axis=1) for w in vel])
+                            rec["c_vel"] = np.array([motion.velocities(tj) for tj in times])
                     if limit > 0:
                         taken, k_next = ctrl.run_block(x, limit, rec)  # type: ignore[attr-defined]
                     if taken and "agent_active" in buf.rows:

@@ -85,8 +85,12 @@ def braking_length(speed: Any, f_max: float, dt: float) -> Any:
     return dt * ((k + 1.0) * speed - a * k * (k + 1.0) / 2.0)
 
 
-def max_safe_speed(distance: float, f_max: float, dt: float) -> float:
+def max_safe_speed(distance: float, f_max: float, dt: float, obstacle_speed: float = 0.0) -> float:
     """Largest speed whose :func:`braking_distance` is at most ``distance`` (bisection).
+
+    With ``obstacle_speed`` (an obstacle moving at up to that speed) the distance the obstacle
+    can cover until the agent is at rest, ``obstacle_speed (stopping_time + dt)``, counts too,
+    as the braking filter grows the keep-out ball by it (:func:`segment_safe`).
 
     Parameters
     ----------
@@ -96,16 +100,20 @@ def max_safe_speed(distance: float, f_max: float, dt: float) -> float:
         Maximum acceleration.
     dt
         Step.
+    obstacle_speed
+        Speed bound of the obstacle (0: static).
 
     Returns
     -------
     float
-        The speed (the lower end of the bisection interval, so it is safe).
+        The speed (the lower end of the bisection interval, so it is safe); 0 if not even an
+        agent at rest has the room.
     """
     lo, hi = 0.0, max(1.0, np.sqrt(2 * f_max * distance) * 2)
     for _ in range(200):
         mid = 0.5 * (lo + hi)
-        if braking_distance(mid, f_max, dt) <= distance:
+        grow = obstacle_speed * (float(stopping_time(mid, f_max, dt)) + dt)
+        if braking_distance(mid, f_max, dt) + grow <= distance:
             lo = mid
         else:
             hi = mid

@@ -449,7 +449,10 @@ def second_order_team_filter(
         start, seg = rel[:-1].reshape(-1, n), (rel[1:] - rel[:-1]).reshape(-1, n)
         dist = segment_distance(start, seg).reshape(rel.shape[0] - 1, -1).min(axis=0)
         closest[sel] = dist
-        bad[sel] = dist < keep
+        # a pair measured closer than the keep-out may not come closer, but may separate:
+        # "bad" for it is any approach (else both brake for good and never part)
+        now = np.sqrt(dot_last(rel[0], rel[0]))
+        bad[sel] = dist < np.minimum(keep, now)
         if round_ == _ROUNDS:
             break
         newly = np.zeros(n_agents + n_parked, dtype=bool)
