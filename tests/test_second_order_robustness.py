@@ -198,3 +198,18 @@ def test_the_cli_warns_about_cornered_agents(tmp_path: Path) -> None:
     assert s["cornered"] > 0 and s["samples_inside_obstacles"] == 0
     assert f"warning: {s['cornered']} agent-steps cornered" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_recover_brings_an_agent_outside_the_box_back_in(kernel: str) -> None:
+    # before: u = 0 for good (its way back in failed the braking segment's wall test)
+    ctrl = _controller(kernel, on_unsafe="recover")
+    x = np.array([[1.02, 0.5], [0.5, -0.01]])
+    v = np.zeros_like(x)
+    dyn = DoubleIntegrator()
+    for _ in range(40):
+        u = ctrl.step(positions=x, velocities=v)
+        assert np.all(np.linalg.norm(u, axis=1) <= ctrl.f_max)
+        x, v = dyn.step(x, v, u, ctrl.dt)
+    assert np.all((x >= 0.0) & (x <= 1.0))
+    assert ctrl.stats.recoveries > 0

@@ -777,7 +777,13 @@ class SecondOrderController:
             "s_star": [float(v) for v in self.scaling.s_star],
         }
 
-    def _steer_force(self, x: FloatArray, v: FloatArray, directions: FloatArray) -> FloatArray:
+    def _steer_force(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        directions: FloatArray,
+        outside: NDArray[np.bool_] | None = None,
+    ) -> FloatArray:
         """The force that takes ``v`` towards ``v_max`` along ``directions``, within both bounds.
 
         Out of a margin an agent heads for the velocity ``v_max`` along the outward normal, as
@@ -786,7 +792,8 @@ class SecondOrderController:
         force along the normal would (hypothesis found agents escaping a moving obstacle at
         full force twice in a row, at 4 with a cap of 2.8). Near a wall the normal can point
         into it: an agent whose braking segment would then leave the box drops the parts of
-        the direction towards the walls, and brakes if that is not enough either.
+        the direction towards the walls, and brakes if that is not enough either. An agent
+        measured outside the box (``outside``, recovered) heads back in along its direction.
         """
         cap = float(self.scaling.v_max)
         bound = self.f_max * (1.0 - 1e-12)
@@ -802,6 +809,8 @@ class SecondOrderController:
         u = towards(directions)
         start = x + v * dt
         ok = segment_safe(start, v + u * dt, self.f_max, dt, domain, none, np.zeros(0))
+        if outside is not None:
+            ok |= outside  # the way back into the box is not clipped to the box
         if not ok.all():
             bad = ~ok
             d = directions[bad].copy()
@@ -1227,7 +1236,10 @@ class SecondOrderController:
             if guard is not None:
                 # out of a margin (or recovered) along the outward normal
                 u[guard.steer] = self._steer_force(
-                    x[guard.steer], v[guard.steer], guard.directions[guard.steer]
+                    x[guard.steer],
+                    v[guard.steer],
+                    guard.directions[guard.steer],
+                    guard.outside[guard.steer],
                 )
                 self.stats.margin_exits += int(guard.in_margin.sum())
                 self.stats.recoveries += int(guard.recovered.sum())
