@@ -309,19 +309,19 @@ def test_cli_report_and_figures_of_an_interrupted_run(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "ergocover", "run", "paper-fig3", "--out", str(out),
-         "--set", "simulation.duration=20", "--set", "simulation.record_every=10"],
+         "--set", "simulation.duration=200", "--set", "simulation.record_every=100"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     deadline = time.monotonic() + 60
     while not (out / "result.npz").exists():
         assert proc.poll() is None and time.monotonic() < deadline
         time.sleep(0.05)
-    time.sleep(0.3)
+    time.sleep(0.3)  # 200,000 steps take seconds on the compiled engine: still running
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 1, stderr
     done = json.loads((out / "summary.json").read_text())["steps_completed"]
-    assert f"paper-fig3 PARTIAL ({done} of 20000 steps): phi(T)=" in stdout
+    assert f"paper-fig3 PARTIAL ({done} of 200000 steps): phi(T)=" in stdout
     assert (out / "snapshots.png").exists()
     back = load_result(out)
     assert "PARTIAL RUN" in plot_snapshots(back, pyplot=False).title.get_text()

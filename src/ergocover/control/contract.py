@@ -174,7 +174,8 @@ def check_observation(ob: Observation, ndim: int, n_obstacles: int) -> Observati
         want = f"({count if count is not None else 'K'}, {ndim})"
         if value.ndim != 2 or value.shape[1] != ndim or (count is not None and len(value) != count):
             raise ValueError(f"{name} must have shape {want}, got {value.shape}")
-        if not np.all(np.isfinite(value)):
+        # non-finite centres now: the guard names the obstacles (check_state)
+        if name != "obstacle_centers" and not np.all(np.isfinite(value)):
             raise NonFiniteStateError(
                 f"{name} contain NaN or inf: no control is safe against an obstacle or agent "
                 "whose place is unknown; check the measurements"
