@@ -155,6 +155,20 @@ def check_observation(ob: Observation, ndim: int, n_obstacles: int) -> Observati
     NonFiniteStateError
         A NaN or inf in a field.
     """
+    x, v = ob.positions, ob.velocities
+    if (
+        ob.obstacle_centers is None
+        and ob.obstacle_velocities is None
+        and ob.next_obstacle_centers is None
+        and ob.parked_agents is None
+        and ob.parked_velocities is None
+        and ob.shape_offsets is None
+        and ob.next_shape_offsets is None
+        and ob.shape_velocities is None
+        and x.flags.c_contiguous
+        and (v is None or v.flags.c_contiguous)
+    ):
+        return ob  # the common case of static worlds: nothing to check
     from ergocover.core.errors import NonFiniteStateError
 
     rows = {
@@ -186,7 +200,6 @@ def check_observation(ob: Observation, ndim: int, n_obstacles: int) -> Observati
         raise ValueError(
             f"parked_velocities must have the shape of parked_agents {got}, got {pv.shape}"
         )
-    x, v = ob.positions, ob.velocities
     if x.flags.c_contiguous and (v is None or v.flags.c_contiguous):
         return ob
     return replace(
