@@ -213,3 +213,25 @@ def test_recover_brings_an_agent_outside_the_box_back_in(kernel: str) -> None:
         x, v = dyn.step(x, v, u, ctrl.dt)
     assert np.all((x >= 0.0) & (x <= 1.0))
     assert ctrl.stats.recoveries > 0
+
+
+def test_read_only_and_strided_measurements_reach_the_kernels_as_plain_arrays() -> None:
+    # read-only buffers (e.g. decoded from a message) made numba compile a new specialisation
+    # of every kernel on the first step (25-80 s); they are copied to plain C arrays first
+    from ergocover.control.contract import Observation, check_observation
+
+    x = np.array([[0.6, 0.2], [0.1, 0.9]])
+    ro = np.frombuffer(x.tobytes()).reshape(2, 2)
+    assert not ro.flags.writeable
+    centers = np.array([[0.3, 0.3], [0.7, 0.6]])
+    centers.setflags(write=False)
+    ob = check_observation(
+        Observation.of(positions=ro, velocities=np.asfortranarray(x), obstacle_centers=centers),
+        2,
+        2,
+    )
+    for a in (ob.positions, ob.velocities, ob.obstacle_centers):
+        assert a is not None and a.flags.c_contiguous and a.flags.writeable
+    np.testing.assert_array_equal(ob.positions, x)
+    plain = Observation.of(positions=x, velocities=np.zeros_like(x))
+    assert check_observation(plain, 2, 2) is plain  # nothing to copy: the same object

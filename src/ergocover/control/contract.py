@@ -145,8 +145,8 @@ def check_observation(ob: Observation, ndim: int, n_obstacles: int) -> Observati
     Returns
     -------
     Observation
-        ``ob``, with its positions (and velocities) made C-contiguous (the compiled kernels
-        take them as they are).
+        ``ob``, with its arrays made C-contiguous and writeable where they were not (the
+        compiled kernels take them as they are).
 
     Raises
     ------
@@ -157,7 +157,9 @@ def check_observation(ob: Observation, ndim: int, n_obstacles: int) -> Observati
     """
     x, v = ob.positions, ob.velocities
     if (
-        ob.obstacle_centers is None
+        _usable(x)
+        and (v is None or _usable(v))
+        and ob.obstacle_centers is None
         and ob.obstacle_velocities is None
         and ob.next_obstacle_centers is None
         and ob.parked_agents is None
@@ -165,8 +167,6 @@ def check_observation(ob: Observation, ndim: int, n_obstacles: int) -> Observati
         and ob.shape_offsets is None
         and ob.next_shape_offsets is None
         and ob.shape_velocities is None
-        and x.flags.c_contiguous
-        and (v is None or v.flags.c_contiguous)
     ):
         return ob  # the common case of static worlds: nothing to check
     from ergocover.core.errors import NonFiniteStateError
@@ -200,13 +200,19 @@ def check_observation(ob: Observation, ndim: int, n_obstacles: int) -> Observati
         raise ValueError(
             f"parked_velocities must have the shape of parked_agents {got}, got {pv.shape}"
         )
-    if x.flags.c_contiguous and (v is None or v.flags.c_contiguous):
-        return ob
-    return replace(
-        ob,
-        positions=np.ascontiguousarray(x),
-        velocities=None if v is None else np.ascontiguousarray(v),
-    )
+    # the compiled kernels take C-contiguous, writeable arrays: others (Fortran order, views,
+    # read-only buffers from a message) would each compile a new specialisation (25-80 s)
+    changes = {
+        name: np.array(value, order="C")
+        for name in ("positions", "velocities", *rows)
+        if (value := getattr(ob, name)) is not None and not _usable(value)
+    }
+    return replace(ob, **changes) if changes else ob
+
+
+def _usable(a: FloatArray) -> bool:
+    """Whether the compiled kernels take ``a`` as it is (C-contiguous and writeable)."""
+    return bool(a.flags.c_contiguous and a.flags.writeable)
 
 
 @dataclass
