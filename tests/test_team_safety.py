@@ -990,3 +990,14 @@ def test_known_case_crowds_among_moving_obstacles_keep_the_obstacle_margin(
     assert s.min_clearance is not None and s.min_clearance >= margin * (1 - 1e-9)
     # what is left between agents is counted (the documented exception), never silent
     assert s.samples_below_agent_keepout == 0 or s.pair_conflicts > 0
+
+
+def test_close_pairs_are_described_with_failed_agents_and_a_count_of_the_rest() -> None:
+    from ergocover.control.safety.team import describe_close_pairs
+
+    a = np.arange(7)
+    b = np.array([1, 2, 3, 4, 9, 8, 8])
+    d = np.full(7, 0.015)
+    text = describe_close_pairs(a, b, d, 8)
+    assert text.startswith("0 and 1 (0.015 apart), 1 and 2 (0.015 apart)")
+    assert "4 and failed agent 1 (0.015 apart)" in text and text.endswith(" and 2 more pairs")

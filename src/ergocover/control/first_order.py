@@ -54,6 +54,7 @@ from ergocover.control.safety.team import (
     TeamFilterResult,
     away_directions,
     close_pairs,
+    describe_close_pairs,
     first_order_team_filter,
     pairs_are_apart,
 )
@@ -474,15 +475,10 @@ class FirstOrderController:
         if a.size == 0:
             return None
         if self.on_unsafe != "recover":
-            n = x.shape[0]
-            shown = ", ".join(
-                f"{i} and {'failed agent ' + str(j - n) if j >= n else j} ({dist:.3g} apart)"
-                for i, j, dist in zip(a[:5].tolist(), b[:5].tolist(), d[:5].tolist(), strict=True)
-            )
-            more = f" and {a.size - 5} more pairs" if a.size > 5 else ""
+            shown = describe_close_pairs(a, b, d, x.shape[0])
             # not an error: the other agents are safe, and the only remedy is to part them
             warnings.warn(
-                f"measured agents {shown}{more} are closer than their keep-out distance "
+                f"measured agents {shown} are closer than their keep-out distance "
                 f"{keep:g} (agent_radius + agent_margin): they are pushed apart at full speed "
                 "(counted in stats.recoveries); check the measurements",
                 UnsafeStateWarning,

@@ -55,6 +55,7 @@ from ergocover.control.safety.team import (
     TeamFilterResult,
     away_directions,
     close_pairs,
+    describe_close_pairs,
     pairs_are_apart,
     second_order_team_filter,
 )
@@ -592,14 +593,9 @@ class SecondOrderController:
         if a.size == 0:
             return
         if self.on_unsafe != "recover":
-            n = x.shape[0]
-            shown = ", ".join(
-                f"{i} and {'failed agent ' + str(j - n) if j >= n else j} ({dist:.3g} apart)"
-                for i, j, dist in zip(a[:5].tolist(), b[:5].tolist(), d[:5].tolist(), strict=True)
-            )
-            more = f" and {a.size - 5} more pairs" if a.size > 5 else ""
+            shown = describe_close_pairs(a, b, d, x.shape[0])
             warnings.warn(
-                f"measured agents {shown}{more} are closer than their keep-out distance "
+                f"measured agents {shown} are closer than their keep-out distance "
                 f"{keep:g} (agent_keepout): the pair filter lets them part but not come closer "
                 "(counted in stats.recoveries); check the measurements",
                 UnsafeStateWarning,
@@ -852,15 +848,7 @@ class SecondOrderController:
         """
         kernel = _import_kernel()
         n_agents = x.shape[0]
-        buf = self._compiled
-        if buf is None or buf.n_agents != n_agents:
-            buf = self._compiled = kernel.SecondOrderBuffers(self.basis, n_agents)
-        use_avoid = bool(self.avoidance and len(obs))
-        if use_avoid and (self._p is None or self._p.shape != x.shape):
-            self._p = np.zeros_like(x)
-            self._tracked = np.full(n_agents, -1)
-        p_state, tracked = (self._p, self._tracked) if use_avoid else (buf.no_p, buf.no_tracked)
-        assert p_state is not None and tracked is not None
+        buf, use_avoid, p_state, tracked = self._kernel_state(x, obs)
         moving = ovel is not None and self.avoidance
         geometry = self._kernel_geometry(centers, obs, ovel if moving else None)
         metric = self.metric
@@ -911,6 +899,23 @@ class SecondOrderController:
         st.filter_acted += int(res.acted.sum())
         st.speed_caps += int(res.capped.sum())
         return clip_to_bound(res.controls, self.f_max), res.cornered
+
+    def _kernel_state(
+        self, x: FloatArray, obs: ObstacleSet
+    ) -> tuple[Any, bool, FloatArray, NDArray[np.int_]]:
+        """The compiled step's buffers for this team size, whether the law avoids circles, and
+        the frozen orientations and tracked obstacles it updates in place."""
+        n_agents = x.shape[0]
+        buf = self._compiled
+        if buf is None or buf.n_agents != n_agents:
+            buf = self._compiled = _import_kernel().SecondOrderBuffers(self.basis, n_agents)
+        use_avoid = bool(self.avoidance and len(obs))
+        if use_avoid and (self._p is None or self._p.shape != x.shape):
+            self._p = np.zeros_like(x)
+            self._tracked = np.full(n_agents, -1)
+        p_state, tracked = (self._p, self._tracked) if use_avoid else (buf.no_p, buf.no_tracked)
+        assert p_state is not None and tracked is not None
+        return buf, use_avoid, p_state, tracked
 
     def _obstacle_speeds(self, velocities: FloatArray) -> FloatArray:
         """Speeds ``(M,)`` the braking filter assumes: the current ones, or the bounds if larger.
@@ -994,18 +999,9 @@ class SecondOrderController:
         v = rec["v"]
         self._team.check(x.shape[0])
         kernel = _import_kernel()
-        n_agents = x.shape[0]
-        buf = self._compiled
-        if buf is None or buf.n_agents != n_agents:
-            buf = self._compiled = kernel.SecondOrderBuffers(self.basis, n_agents)
         obs = self.obstacles
         assert obs is not None
-        use_avoid = bool(self.avoidance and len(obs))
-        if use_avoid and (self._p is None or self._p.shape != x.shape):
-            self._p = np.zeros_like(x)
-            self._tracked = np.full(n_agents, -1)
-        p_state, tracked = (self._p, self._tracked) if use_avoid else (buf.no_p, buf.no_tracked)
-        assert p_state is not None and tracked is not None
+        buf, use_avoid, p_state, tracked = self._kernel_state(x, obs)
         fn = self._phi_numba
         if fn is None:
             from ergocover.control import _numba

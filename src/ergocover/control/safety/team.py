@@ -553,6 +553,28 @@ def close_pairs(
     return a[close], b[close], d[close]
 
 
+def describe_close_pairs(a: IntArray, b: IntArray, d: FloatArray, n_agents: int) -> str:
+    """The pairs of :func:`close_pairs` in words, the first five and how many more.
+
+    Parameters
+    ----------
+    a, b, d
+        The pairs' indices and distances (``b >= n_agents``: a failed agent).
+    n_agents
+        The number of active agents.
+
+    Returns
+    -------
+    str
+        E.g. ``"0 and 1 (0.015 apart), 2 and failed agent 0 (0.01 apart)"``.
+    """
+    shown = ", ".join(
+        f"{i} and {'failed agent ' + str(j - n_agents) if j >= n_agents else j} ({dist:.3g} apart)"
+        for i, j, dist in zip(a[:5].tolist(), b[:5].tolist(), d[:5].tolist(), strict=True)
+    )
+    return shown + (f" and {a.size - 5} more pairs" if a.size > 5 else "")
+
+
 def away_directions(
     positions: FloatArray,
     agents: IntArray,
