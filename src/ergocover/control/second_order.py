@@ -338,13 +338,19 @@ class SecondOrderController:
         metric = self.metric
         if self.kernel == "numba" and metric.agent_time > 0:
             # the same phi_value as ErgodicMetric.phi, compiled
-            fn = self._phi_numba
-            if fn is None:
-                from ergocover.control import _numba
-
-                fn = self._phi_numba = _numba.CompiledPhi(self.basis.lambdas)
+            fn = self._compiled_phi()
             return float(fn(metric.trajectory_sum, metric.agent_time, metric.mu))
         return metric.phi()
+
+    def _compiled_phi(self) -> Any:
+        """The compiled phi with its buffers (:class:`~ergocover.control._numba.CompiledPhi`),
+        built once: the property and the blocks record the same bits."""
+        fn = self._phi_numba
+        if fn is None:
+            from ergocover.control import _numba
+
+            fn = self._phi_numba = _numba.CompiledPhi(self.basis.lambdas)
+        return fn
 
     def reset(self) -> None:
         """Forget the trajectory, the frozen orientations and the counters."""
@@ -1002,11 +1008,7 @@ class SecondOrderController:
         obs = self.obstacles
         assert obs is not None
         buf, use_avoid, p_state, tracked = self._kernel_state(x, obs)
-        fn = self._phi_numba
-        if fn is None:
-            from ergocover.control import _numba
-
-            fn = self._phi_numba = _numba.CompiledPhi(self.basis.lambdas)
+        fn = self._compiled_phi()
         moving = "c_now" in rec and bool(self.avoidance)
         if moving:
             rec["c_speeds"] = np.array([self._obstacle_speeds(w) for w in rec["c_vel"]])
