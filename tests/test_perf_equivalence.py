@@ -10,9 +10,12 @@ prefiltered safety filter) must agree with it to 1e-12.
 from __future__ import annotations
 
 import itertools
+import warnings
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from ergocover.control.avoidance import AvoidanceOptions, agent_pairs, blend
 from ergocover.control.first_order import FirstOrderController
@@ -212,3 +215,77 @@ def test_pair_blend_matches_dense_blend(name: str) -> None:
     )
     np.testing.assert_allclose(bl.direction, dense, rtol=0, atol=1e-14)
     np.testing.assert_allclose(bl.alpha, np.prod(alpha, axis=1), rtol=1e-15)
+
+
+# ---------------------------------------------------------------- the dense step's shortcut
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    n_agents=st.integers(1, 12),
+    n_obstacles=st.integers(0, 4),
+    crowded=st.booleans(),
+)
+def test_shortcut_changes_no_bit(seed: int, n_agents: int, n_obstacles: int, crowded: bool) -> None:
+    """The clearance tables of the dense numpy step only skip checks with nothing to do.
+
+    Two controllers, one with the shortcut switched off, are driven through the same
+    positions: agents near the walls, in obstacles' margins and bands, in close pairs and in
+    pairs closer than the keep-out. Every control and every counter is equal, bit for bit.
+    """
+    rng = np.random.default_rng(seed)
+    basis = FourierBasis(Domain((1.0, 1.5)), 8)
+    mu = mu_coefficients(Uniform(), basis, resolution=16)
+    obs = ObstacleSet.from_obstacles(
+        [
+            CircularObstacle(tuple(rng.uniform(0.2, 0.8, 2) * (1.0, 1.5)), 0.08, 0.01, 0.05)
+            for _ in range(n_obstacles)
+        ],
+        2,
+    )
+    opts = AvoidanceOptions(agent_band=0.03)
+
+    def make() -> FirstOrderController:
+        return FirstOrderController(
+            basis, mu, u_max=5.0, dt=1e-3, obstacles=obs, avoidance=opts, on_unsafe="recover"
+        )
+
+    lean, full = make(), make()
+    full._clearance = lambda *a: None  # type: ignore[method-assign]
+    spread = 0.05 if crowded else 1.0
+    x = rng.uniform(0.0, spread, (n_agents, 2)) * (1.0, 1.5)
+    if crowded:  # a cluster at a random place, near a wall or not
+        x += rng.uniform(0.0, 0.95, 2) * (1.0, 1.5)
+    # half the agents just outside an obstacle: in its margin (0.08-0.09), band or beyond
+    near = rng.random(n_agents) < 0.5
+    for j in np.flatnonzero(near) if n_obstacles else ():
+        i = rng.integers(n_obstacles)
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        gap = rng.uniform(1e-3, 0.1)
+        x[j] = obs.centers[i] + (obs.radii[i] + gap) * np.array([np.cos(angle), np.sin(angle)])
+    # some agents within a step (u_max dt = 0.005) of a wall
+    wall = np.flatnonzero(rng.random(n_agents) < 0.3)
+    axis = rng.integers(2, size=wall.size)
+    gap = rng.uniform(0.0, 0.006, wall.size)
+    x[wall, axis] = np.where(rng.random(wall.size) < 0.5, gap, np.array([1.0, 1.5])[axis] - gap)
+    x = np.clip(x, 0.0, (1.0, 1.5))
+    inside = (np.linalg.norm(x[:, None] - obs.centers[None], axis=2) < obs.radii).any(axis=1)
+    x = x[~inside] if (~inside).any() else np.array([[0.01, 0.01]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for _ in range(25):
+            u = lean.step(positions=x)
+            np.testing.assert_array_equal(u, full.step(positions=x))
+            x = x + u * 1e-3
+    assert lean.stats == full.stats
+    np.testing.assert_array_equal(lean.metric.trajectory_sum, full.metric.trajectory_sum)
+
+
+def test_shortcut_runs_in_the_common_step() -> None:
+    """A team far from everything takes the shortcut (the test above would pass without it)."""
+    ctrl = _controller(2, 8, AvoidanceOptions(), n_obstacles=1)
+    x = np.array([[0.2, 0.2], [0.8, 0.3], [0.5, 1.3]])
+    ctrl.step(positions=x)
+    lean = ctrl._clearance(x, ctrl.obstacles.centers, ctrl._geo)  # type: ignore[union-attr, arg-type]
+    assert lean is not None and lean.nothing_near
+    near = ctrl._clearance(x * 0.0 + 0.21, ctrl.obstacles.centers, ctrl._geo)  # type: ignore[union-attr, arg-type]
+    assert near is not None and not near.nothing_near and not near.pairs_free

@@ -123,7 +123,9 @@ class _Geometry:
 class _Buffers:
     """Per-agent-count buffers of the numpy step."""
 
-    def __init__(self, basis: FourierBasis, geo: _Geometry, n_agents: int, dense: bool) -> None:
+    def __init__(
+        self, basis: FourierBasis, geo: _Geometry, n_agents: int, dense: bool, step: float
+    ) -> None:
         m_static = geo.m_static
         self.n_agents = n_agents
         self.spectral = StepWorkspace(basis, n_agents)
@@ -145,6 +147,64 @@ class _Buffers:
             )
             self.table = np.ascontiguousarray(geo.table[:, self.column])
             self.r = np.empty((n_agents, width, basis.ndim))
+            self.clear = _ClearanceTests(geo, basis.domain.upper, n_agents, step)
+            self.ok = np.empty((n_agents, width), dtype=bool)
+
+
+class _ClearanceTests:
+    """Per (agent, column) squared distances beyond which a check of the step has nothing to do.
+
+    Columns are those of the dense step: the static obstacles, then the agents. Each table
+    implies the "nothing to do" answer of one check (by a relative slack of 1e-9 over its own
+    test, so that rounding of a squared distance computed another way cannot turn it):
+
+    - ``guard``: no agent in a keep-out margin (:func:`check_state` returns ``None``);
+    - ``pairs``: no measured pair closer than the keep-out (``_check_pairs``) and no pair the
+      pair filter could shorten, for any controls of norm at most ``u_max``
+      (:func:`pairs_are_apart`);
+    - ``reach``: no agent within reach of a keep-out ball (the static filter's own test);
+    - ``all``: the largest of these and the blend's influence radius, one test for the
+      common step with nothing near.
+
+    The box ``[lo, upper - lo]`` with ``lo`` just above ``u_max dt`` keeps every step inside
+    the walls and every agent inside the domain. Own columns are ``-1``: never a reason to
+    act. A NaN distance fails every test, so the full checks run and report it.
+    """
+
+    def __init__(self, geo: _Geometry, upper: FloatArray, n_agents: int, step: float) -> None:
+        m = geo.m_static
+        width = m + n_agents
+        slack = 1.0 + 1e-9
+        opts = geo.options
+        keep = 0.0 if opts is None else opts.agent_radius + opts.agent_margin
+        apart = (keep * PAIR_INFLATE + 2.0 * step * slack) ** 2 * (1.0 + 1e-12) * slack
+        own = (np.arange(n_agents), m + np.arange(n_agents))
+        self.guard = np.full((n_agents, width), -1.0)
+        self.guard[:, :m] = (geo.keepout * slack) ** 2
+        self.pairs = np.full((n_agents, width), apart)
+        self.pairs[:, :m] = -1.0
+        self.pairs[own] = -1.0
+        self.reach = np.full((n_agents, width), -1.0)
+        self.reach[:, :m] = geo.reach_sq
+        outer = np.concatenate(
+            [geo.outer_sq, np.full(n_agents, geo.agent_outer**2 * PREFILTER_SLACK)]
+        )
+        self.all = np.maximum(np.maximum(self.guard, self.pairs), np.maximum(self.reach, outer))
+        self.all[own] = -1.0
+        self.lo = step * slack
+        self.hi = np.asarray(upper, dtype=float) - self.lo
+
+
+@dataclass
+class _Clearance:
+    """Which checks of one dense numpy step have nothing to do (see :class:`_ClearanceTests`)."""
+
+    r: FloatArray
+    q: FloatArray
+    guard_free: bool
+    pairs_free: bool
+    filter_free: bool
+    nothing_near: bool
 
 
 @dataclass
@@ -395,9 +455,23 @@ class FirstOrderController:
         guard = None
         shape_guard = None
         quick = _import_numba_kernel() if self.kernel == "numba" and world is None else None
-        if opts is not None and not (
-            quick is not None
-            and quick.state_is_clear(x, centers, geo.keepout, self.basis.domain.upper)
+        lean = None
+        if (
+            quick is None
+            and world is None
+            and c_next is None
+            and opts is not None
+            and opts.safety_filter
+            and (parked is None or not parked.size)
+        ):
+            lean = self._clearance(x, centers, geo)
+        if (
+            opts is not None
+            and not (lean is not None and lean.guard_free)
+            and not (
+                quick is not None
+                and quick.state_is_clear(x, centers, geo.keepout, self.basis.domain.upper)
+            )
         ):
             guard = check_state(
                 x, centers, obs.radii, geo.keepout, self.basis.domain.upper, self.on_unsafe
@@ -409,14 +483,20 @@ class FirstOrderController:
         # measured agents closer than their keep-out: the pair filter cannot separate them (it
         # can only shorten steps), so they are pushed apart, counted, and warned about
         crowded = None
-        if opts is not None and opts.safety_filter and opts.inter_agent and x.shape[0] > 1:
+        if (
+            opts is not None
+            and opts.safety_filter
+            and opts.inter_agent
+            and x.shape[0] > 1
+            and not (lean is not None and lean.pairs_free)
+        ):
             crowded = self._check_pairs(x, ob.parked_agents, quick)
         if c_next is not None and opts is not None and opts.safety_filter:
             u = self._step_moving(x, centers, c_next, geo, world)
         elif self.kernel == "numba":
             u = self._step_numba(x, centers, geo)
         else:
-            u = self._step_numpy(x, centers, geo, world=world)
+            u = self._step_numpy(x, centers, geo, world=world, lean=lean)
         esc = self.escaping
         if (
             esc is not None
@@ -443,6 +523,7 @@ class FirstOrderController:
             opts is not None
             and opts.safety_filter
             and opts.inter_agent
+            and not (lean is not None and lean.pairs_free)
             and not (
                 (parked is None or not parked.size)
                 and (pairs_are_apart if quick is None else quick.pairs_are_apart)(
@@ -949,9 +1030,44 @@ class FirstOrderController:
         if buf is None or buf.n_agents != n_agents:
             opts = self.avoidance
             dense = opts is not None and opts.inter_agent and 1 < n_agents <= _DENSE_AGENTS
-            buf = _Buffers(self.basis, geo, n_agents, dense)
+            buf = _Buffers(self.basis, geo, n_agents, dense, self.u_max * self.dt)
             self._buf = buf
         return buf
+
+    @staticmethod
+    def _dense_distances(
+        x: FloatArray, centers: FloatArray, geo: _Geometry, buf: _Buffers
+    ) -> tuple[FloatArray, FloatArray]:
+        """``r = x_j - c`` ``(N, M + N, n)`` and ``|r|^2``: static centres, then the agents."""
+        cc = buf.centers
+        m_static = geo.m_static
+        if buf.centers_src is not centers:
+            cc[:m_static] = centers
+            buf.centers_src = centers if obstacle_static(centers, geo) else None
+        cc[m_static:] = x
+        r = np.subtract(x[:, None, :], cc[None, :, :], out=buf.r)
+        return r, _dot_last3(r)
+
+    def _clearance(self, x: FloatArray, centers: FloatArray, geo: _Geometry) -> _Clearance | None:
+        """The dense step's distances, and which checks they show to have nothing to do.
+
+        One ``(N, M + N)`` table of squared distances serves the guard, both pair checks,
+        the blend and the static filter of a small team among static circles; each check
+        still runs in full whenever its table does not rule it out (``None``: a large team).
+        """
+        buf = self._buffers(geo, x.shape[0])
+        if not buf.dense:
+            return None
+        r, q = self._dense_distances(x, centers, geo, buf)
+        tests = buf.clear
+        ok = buf.ok
+        in_box = float(x.min()) >= tests.lo and float((x - tests.hi).max()) <= 0.0
+        if in_box and np.greater_equal(q, tests.all, out=ok).all():
+            return _Clearance(r, q, True, True, True, True)
+        guard_free = in_box and bool(np.greater_equal(q, tests.guard, out=ok).all())
+        pairs_free = bool(np.greater_equal(q, tests.pairs, out=ok).all())
+        filter_free = in_box and bool(np.greater_equal(q, tests.reach, out=ok).all())
+        return _Clearance(r, q, guard_free, pairs_free, filter_free, False)
 
     def _step_numpy(
         self,
@@ -960,11 +1076,13 @@ class FirstOrderController:
         geo: _Geometry,
         static_filter: bool = True,
         world: _ShapeStep | None = None,
+        lean: _Clearance | None = None,
     ) -> FloatArray:
         """The numpy step; with ``static_filter=False`` the bounded control before any filter.
 
         ``world`` adds the (agent, shape) pairs to the blend and the shape filter after the
-        circle filter; without it the step is exactly the circle law.
+        circle filter; without it the step is exactly the circle law. ``lean`` gives the
+        distances of :meth:`_clearance`, and skips the parts it shows to have nothing to do.
         """
         n_agents = x.shape[0]
         dt = self.dt
@@ -997,14 +1115,14 @@ class FirstOrderController:
         m_static = geo.m_static
         inter = opts.inter_agent and n_agents > 1
         # --- (agent, obstacle) pairs within an influence radius
-        if buf.dense:
-            cc = buf.centers
-            if buf.centers_src is not centers:
-                cc[:m_static] = centers
-                buf.centers_src = centers if obstacle_static(centers, geo) else None
-            cc[m_static:] = x
-            r = np.subtract(x[:, None, :], cc[None, :, :], out=buf.r)
-            q = _dot_last3(r)
+        if lean is not None and lean.nothing_near:
+            q_static = lean.q[:, :m_static]
+            direction = None
+        elif buf.dense:
+            if lean is None:
+                r, q = self._dense_distances(x, centers, geo, buf)
+            else:
+                r, q = lean.r, lean.q
             near = q < buf.outer_sq
             q_static = q[:, :m_static]
             extra = None if world is None else world.pair_terms(x)
@@ -1056,6 +1174,8 @@ class FirstOrderController:
             return u
         if not opts.safety_filter:
             return reflect_walls(x, u, dt, self.basis.domain)
+        if lean is not None and lean.filter_free:
+            return u  # what filter_velocities returns: no step can reach a ball or a wall
         res = filter_velocities(
             x, u, dt, upper, centers, geo.keepout, center_sq=q_static, reach_sq=geo.reach_sq
         )
