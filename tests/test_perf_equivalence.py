@@ -265,8 +265,8 @@ def test_shortcut_changes_no_bit(seed: int, n_agents: int, n_obstacles: int, cro
     # some agents within a step (u_max dt = 0.005) of a wall
     wall = np.flatnonzero(rng.random(n_agents) < 0.3)
     axis = rng.integers(2, size=wall.size)
-    gap = rng.uniform(0.0, 0.006, wall.size)
-    x[wall, axis] = np.where(rng.random(wall.size) < 0.5, gap, np.array([1.0, 1.5])[axis] - gap)
+    off = rng.uniform(0.0, 0.006, wall.size)
+    x[wall, axis] = np.where(rng.random(wall.size) < 0.5, off, np.array([1.0, 1.5])[axis] - off)
     x = np.clip(x, 0.0, (1.0, 1.5))
     inside = (np.linalg.norm(x[:, None] - obs.centers[None], axis=2) < obs.radii).any(axis=1)
     x = x[~inside] if (~inside).any() else np.array([[0.01, 0.01]])
