@@ -1061,12 +1061,14 @@ class FirstOrderController:
         r, q = self._dense_distances(x, centers, geo, buf)
         tests = buf.clear
         ok = buf.ok
+        size = ok.size
         in_box = float(x.min()) >= tests.lo and float((x - tests.hi).max()) <= 0.0
-        if in_box and np.greater_equal(q, tests.all, out=ok).all():
+        # count_nonzero is the cheapest reduction of a small boolean table
+        if in_box and np.count_nonzero(np.greater_equal(q, tests.all, out=ok)) == size:
             return _Clearance(r, q, True, True, True, True)
-        guard_free = in_box and bool(np.greater_equal(q, tests.guard, out=ok).all())
-        pairs_free = bool(np.greater_equal(q, tests.pairs, out=ok).all())
-        filter_free = in_box and bool(np.greater_equal(q, tests.reach, out=ok).all())
+        guard_free = in_box and np.count_nonzero(np.greater_equal(q, tests.guard, out=ok)) == size
+        pairs_free = np.count_nonzero(np.greater_equal(q, tests.pairs, out=ok)) == size
+        filter_free = in_box and np.count_nonzero(np.greater_equal(q, tests.reach, out=ok)) == size
         return _Clearance(r, q, guard_free, pairs_free, filter_free, False)
 
     def _step_numpy(
