@@ -23,6 +23,7 @@ from ergocover.control.safety.static import filter_step
 from ergocover.core.basis import FourierBasis, StepWorkspace
 from ergocover.core.densities import Uniform, mu_coefficients
 from ergocover.core.domain import Domain
+from ergocover.core.errors import UnsafeStateError
 from ergocover.geometry.bumps import BUMP_NAMES, bump
 from ergocover.geometry.fields import unit_field
 from ergocover.geometry.obstacles import CircularObstacle, ObstacleSet
@@ -289,3 +290,25 @@ def test_shortcut_runs_in_the_common_step() -> None:
     assert lean is not None and lean.nothing_near
     near = ctrl._clearance(x * 0.0 + 0.21, ctrl.obstacles.centers, ctrl._geo)  # type: ignore[union-attr, arg-type]
     assert near is not None and not near.nothing_near and not near.pairs_free
+
+
+@pytest.mark.parametrize("bad", [np.inf, -np.inf, np.nan])
+def test_shortcut_leaves_non_finite_centres_to_the_guard(bad: float) -> None:
+    # an infinite distance passes every ">=" test of the tables: such centres skip them
+    ctrl = _controller(2, 8, AvoidanceOptions(), n_obstacles=2)
+    x = np.array([[0.2, 0.2], [0.8, 0.3], [0.5, 1.3]])
+    centers = ctrl.obstacles.centers.copy()  # type: ignore[union-attr]
+    centers[1, 0] = bad
+    with pytest.raises(UnsafeStateError, match="not finite"):
+        ctrl.step(positions=x, obstacle_centers=centers)
+
+
+def test_shortcut_tables_follow_dt_and_u_max() -> None:
+    ctrl = _controller(2, 8, AvoidanceOptions(), n_obstacles=1)
+    x = np.array([[0.2, 0.2], [0.8, 0.3], [0.5, 1.3]])
+    ctrl.step(positions=x)
+    before = ctrl._buf
+    ctrl.dt = 2e-3
+    ctrl.step(positions=x)
+    assert ctrl._buf is not before
+    assert ctrl._buf is not None and ctrl._buf.clear.lo == pytest.approx(ctrl.u_max * 2e-3)

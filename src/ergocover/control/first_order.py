@@ -108,6 +108,7 @@ class _Geometry:
         self.keepout = np.asarray(obs.keepout, dtype=float)
         self.influence = np.asarray(obs.influence, dtype=float)
         self.m_static = int(self.keepout.shape[0])
+        self.step = step
         self.reach_sq = reach_squared(self.keepout, step)
         self.outer_sq = self.influence**2 * PREFILTER_SLACK
         keep = band = 0.0
@@ -168,7 +169,8 @@ class _ClearanceTests:
 
     The box ``[lo, upper - lo]`` with ``lo`` just above ``u_max dt`` keeps every step inside
     the walls and every agent inside the domain. Own columns are ``-1``: never a reason to
-    act. A NaN distance fails every test, so the full checks run and report it.
+    act. A NaN distance fails every test; centres given with the observation that are not
+    finite (an infinite centre would pass them) skip the tables, so the guard reports them.
     """
 
     def __init__(self, geo: _Geometry, upper: FloatArray, n_agents: int, step: float) -> None:
@@ -1018,7 +1020,12 @@ class FirstOrderController:
     # ------------------------------------------------------------------ internals
     def _geometry(self, obs: ObstacleSet) -> _Geometry:
         geo = self._geo
-        if geo is None or geo.obstacles is not obs or geo.options is not self.avoidance:
+        if (
+            geo is None
+            or geo.obstacles is not obs
+            or geo.options is not self.avoidance
+            or geo.step != self.u_max * self.dt  # u_max or dt set on the controller
+        ):
             geo = _Geometry(obs, self.avoidance, self.u_max * self.dt)
             self._geo = geo
             self._buf = None
@@ -1058,6 +1065,8 @@ class FirstOrderController:
         buf = self._buffers(geo, x.shape[0])
         if not buf.dense:
             return None
+        if not obstacle_static(centers, geo) and not np.isfinite(centers.sum()):
+            return None  # an infinite centre passes every ">=" test: the guard reports it
         r, q = self._dense_distances(x, centers, geo, buf)
         tests = buf.clear
         ok = buf.ok
