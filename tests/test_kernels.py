@@ -46,8 +46,10 @@ def _compare(a: FirstOrderController, b: FirstOrderController, x: np.ndarray, st
         ua = a.step(positions=x)
         ub = b.step(positions=x)
         np.testing.assert_allclose(ub, ua, rtol=0, atol=1e-10)
+        # sums of thousands of increments, added in another order by each kernel: the
+        # constant mode grows with t (14 after 1.5 s of 4 agents), so the bound is relative
         np.testing.assert_allclose(
-            b.metric.trajectory_sum, a.metric.trajectory_sum, rtol=0, atol=1e-12
+            b.metric.trajectory_sum, a.metric.trajectory_sum, rtol=1e-13, atol=1e-12
         )
         assert b.phi == pytest.approx(a.phi, rel=1e-10, abs=1e-14)
         x = x + ua * a.dt
@@ -67,6 +69,23 @@ def test_numba_matches_numpy_one_agent() -> None:
     problem = prepare("paper-fig3", ["agents.positions=[[0.35, 0.70]]"])
     a, b = _pair(_first_order(problem))
     _compare(a, b, problem.initial_positions.copy(), 400)
+
+
+@pytest.mark.parametrize(
+    "positions",
+    [
+        "[[0.35, 0.70], [0.62, 0.25]]",
+        "[[0.35, 0.70], [0.62, 0.25], [0.9, 0.9]]",
+        "[[0.35, 0.70], [0.62, 0.25], [0.9, 0.9], [0.1, 0.4], [0.5, 0.05]]",
+    ],
+    ids=["2-agents", "3-agents", "5-agents-blas"],
+)
+def test_numba_matches_numpy_small_teams(positions: str) -> None:
+    # 2 to 4 agents take the four-lane pass (spare lanes for 2 and 3), 5 the BLAS products
+    pytest.importorskip("numba")
+    problem = prepare("paper-fig3", [f"agents.positions={positions}"])
+    a, b = _pair(_first_order(problem))
+    _compare(a, b, problem.initial_positions.copy(), 300)
 
 
 @pytest.mark.parametrize(

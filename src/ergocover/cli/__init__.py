@@ -80,7 +80,7 @@ class _CompileNotice:
     """A line on stderr when the first step has not finished after a few seconds.
 
     On a machine where the numba kernels are not cached yet, the first step compiles them
-    (1-2 minutes, once): without a word the run would look hung.
+    (about 90 s on a 2-core machine, once): without a word the run would look hung.
     """
 
     def __init__(self, sim: Any, enabled: bool, after: float = 3.0) -> None:
@@ -96,7 +96,7 @@ class _CompileNotice:
         if self.sim.done == 0:
             sys.stderr.write(
                 "note: compiling the numba kernels for this machine (the first run only, "
-                "1-2 minutes; they are cached, later runs start at once)\n"
+                "about 90 s; they are cached, later runs start at once)\n"
             )
             sys.stderr.flush()
 
