@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from ergocover.api import prepare
 from ergocover.control.avoidance import AvoidanceOptions
 from ergocover.control.first_order import KERNELS, FirstOrderController
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import FourierBasis, StepWorkspace
 from ergocover.core.densities import Uniform, mu_coefficients
 from ergocover.core.domain import Domain
 from ergocover.core.errors import ConfigurationError
@@ -46,10 +46,8 @@ def _compare(a: FirstOrderController, b: FirstOrderController, x: np.ndarray, st
         ua = a.step(positions=x)
         ub = b.step(positions=x)
         np.testing.assert_allclose(ub, ua, rtol=0, atol=1e-10)
-        # sums of thousands of increments, added in another order by each kernel: the
-        # constant mode grows with t (14 after 1.5 s of 4 agents), so the bound is relative
         np.testing.assert_allclose(
-            b.metric.trajectory_sum, a.metric.trajectory_sum, rtol=1e-13, atol=1e-12
+            b.metric.trajectory_sum, a.metric.trajectory_sum, rtol=0, atol=1e-12
         )
         assert b.phi == pytest.approx(a.phi, rel=1e-10, abs=1e-14)
         x = x + ua * a.dt
@@ -86,6 +84,71 @@ def test_numba_matches_numpy_small_teams(positions: str) -> None:
     problem = prepare("paper-fig3", [f"agents.positions={positions}"])
     a, b = _pair(_first_order(problem))
     _compare(a, b, problem.initial_positions.copy(), 300)
+
+
+@pytest.mark.parametrize("agents", [2, 3, 4])
+def test_compiled_sums_do_not_drift_over_a_whole_run(agents: int) -> None:
+    # the sums grow with t (the constant mode to N t): each step's increment must be rounded
+    # once at their size, or the kernels part by 3e-13 of S over a run (found by a re-check,
+    # after 2,700 steps)
+    pytest.importorskip("numba")
+    positions = [[0.35, 0.70], [0.62, 0.25], [0.9, 0.9], [0.1, 0.4]][:agents]
+    problem = prepare("paper-fig3", [f"agents.positions={positions}"])
+    a, b = _pair(_first_order(problem))
+    x = problem.initial_positions.copy()
+    for _ in range(5000):
+        u = a.step(positions=x)
+        b.step(positions=x)
+        x = x + u * a.dt
+    np.testing.assert_allclose(b.metric.trajectory_sum, a.metric.trajectory_sum, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("agents", [0, 1, 2, 3, 4, 5])
+def test_compiled_harmonic_sums_of_every_small_team(agents: int) -> None:
+    # each team size takes its own path: no agents (every agent failed) and 5 the BLAS
+    # products, one agent its own pass, 2 to 4 the four-lane pass (spare lanes for 2 and 3),
+    # here compiled with bounds checks, which the cached kernels lack
+    pytest.importorskip("numba")
+    from numba import njit
+
+    from ergocover.control import _numba
+
+    basis = FourierBasis(Domain((1.0, 1.5)), 7)
+    mu = np.ascontiguousarray(mu_coefficients(Uniform(), basis, resolution=14))
+    rng = np.random.default_rng(agents)
+    x = rng.uniform(0.0, 1.0, (agents, 2)) * (1.0, 1.5)
+    traj = rng.normal(size=basis.shape)
+    ker = _numba.NumbaStep(
+        basis,
+        agents,
+        dt=1e-3,
+        u_max=1.0,
+        avoidance=None,
+        keepout=np.zeros(0),
+        outer_sq=np.zeros(0),
+        reach_sq=np.zeros(0),
+        table=np.zeros((5, 1)),
+        agent_outer=0.0,
+    )
+    _numba.tables(x, ker.omega1, ker.cos_t, ker.sin_t)
+    got = traj.copy()
+    # B_j is a view into a larger array: a write before or after it shows in the guard rows
+    frame = np.full((agents + 2, 2), 12345.0)
+    b = frame[1 : agents + 1]
+    head = (ker.cos_t, ker.sin_t, ker.a, ker.fd, ker.lam, mu, got, 0.7, 1e-3)
+    if 2 <= agents <= 4:
+        njit(boundscheck=True)(_numba._spectral2_four.py_func)(*head, b, ker.work)
+    else:
+        _numba.spectral2(*head, ker.tmp, ker.g, b, ker.work)
+    assert np.all(frame[0] == 12345.0) and np.all(frame[-1] == 12345.0)
+    ws = StepWorkspace(basis, agents)
+    ws.tables(x)
+    want = traj + ws.sum_f(1e-3)
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)
+    ref = FirstOrderController(basis, mu, 1.0, 1e-3)
+    ref.metric.trajectory_sum[...] = want
+    ref.metric.agent_time = 0.7
+    np.testing.assert_allclose(b, ref.gradient_B(x), rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize(

@@ -59,10 +59,8 @@ def _run(
         ua = a.step(positions=x, velocities=v, **kw)
         ub = b.step(positions=x, velocities=v, **kw)
         _agree(ua, ub, a)
-        # sums of thousands of increments, added in another order by each kernel: the
-        # constant mode grows with t (14 after 1.5 s of 4 agents), so the bound is relative
         np.testing.assert_allclose(
-            b.metric.trajectory_sum, a.metric.trajectory_sum, rtol=1e-13, atol=1e-12
+            b.metric.trajectory_sum, a.metric.trajectory_sum, rtol=0, atol=1e-12
         )
         assert b.metric.agent_time == a.metric.agent_time
         assert b.phi == pytest.approx(a.phi, rel=1e-10, abs=1e-14)

@@ -9,6 +9,7 @@ prefiltered safety filter) must agree with it to 1e-12.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import warnings
 
@@ -312,3 +313,24 @@ def test_shortcut_tables_follow_dt_and_u_max() -> None:
     ctrl.step(positions=x)
     assert ctrl._buf is not before
     assert ctrl._buf is not None and ctrl._buf.clear.lo == pytest.approx(ctrl.u_max * 2e-3)
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_controller_follows_dt_and_u_max_set_after_a_step(kernel: str) -> None:
+    # the same product u_max dt with other factors (found by a fresh-clone re-check: the
+    # compiled step kept u_max = 5 and dt = 0.001)
+    if kernel == "numba":
+        pytest.importorskip("numba")
+    ctrl = dataclasses.replace(_controller(2, 8, AvoidanceOptions()), kernel=kernel)
+    x = np.array([[0.2, 0.2], [0.8, 0.3], [0.5, 1.3]])
+    ctrl.step(positions=x)
+    ctrl.dt, ctrl.u_max = 2e-3, 2.5
+    fresh = dataclasses.replace(_controller(2, 8, AvoidanceOptions()), kernel=kernel)
+    fresh.dt, fresh.u_max = 2e-3, 2.5
+    fresh.step(positions=x * 0.0 + 0.5)  # a first step elsewhere, as the other had
+    fresh.metric.load_state(ctrl.metric.state())
+    for _ in range(20):
+        u = ctrl.step(positions=x)
+        np.testing.assert_array_equal(u, fresh.step(positions=x))
+        assert np.linalg.norm(u, axis=1).max() <= 2.5
+        x = x + u * 2e-3

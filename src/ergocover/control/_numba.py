@@ -385,7 +385,8 @@ def _spectral2_one(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work):
 def _spectral2_four(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work):
     """:func:`spectral2` for 2 to 4 agents: one pass over the modes, four agents per lane.
 
-    Per row ``ia`` of ``S`` it adds the step (``dt (C^a)^T C^b`` times ``a_1``), then, in a
+    Per row ``ia`` of ``S`` it adds the step (``dt (C^a)^T C^b`` times ``a_1``, formed apart
+    in ``work[3, 0]`` and added with one rounding), then, in a
     loop with no stores (so that it vectorises), forms ``G = Lambda (S - A mu)`` and both
     contractions for all four agents at once; ``G`` is never stored. A team of fewer than four
     repeats its last agent's rows in the spare lanes with weight 0: the sums of ``S`` are
@@ -410,6 +411,7 @@ def _spectral2_four(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work)
     c10, c11, c12, c13 = c1[0], c1[j1], c1[j2], c1[j3]
     u10, u11, u12, u13 = u1[0], u1[j1], u1[j2], u1[j3]
     u20, u21, u22, u23 = u2[0], u2[j1], u2[j2], u2[j3]
+    inc = work[3, 0]
     bx0 = bx1 = bx2 = bx3 = 0.0
     by0 = by1 = by2 = by3 = 0.0
     for ia in range(m):
@@ -421,8 +423,13 @@ def _spectral2_four(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work)
         tr = traj[ia]
         mr = mu[ia]
         lr = lam[ia]
+        # the step's increment first, then one rounding at the size of S: in one expression
+        # the fast-math contraction would fold S into the chain of products (four roundings
+        # at the size of S, a drift of 3e-13 of S over 6,000 steps)
         for ib in range(m):
-            tr[ib] = tr[ib] + (w0 * c10[ib] + w1 * c11[ib] + w2 * c12[ib] + w3 * c13[ib])
+            inc[ib] = w0 * c10[ib] + w1 * c11[ib] + w2 * c12[ib] + w3 * c13[ib]
+        for ib in range(m):
+            tr[ib] = tr[ib] + inc[ib]
         p0 = p1 = p2 = p3 = 0.0
         q0 = q1 = q2 = q3 = 0.0
         for ib in range(m):
@@ -471,7 +478,7 @@ def spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, wor
     if n_agents == 1:
         _spectral2_one(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work)
         return
-    if n_agents <= 4:
+    if 2 <= n_agents <= 4:  # (no agents, with every agent failed, take the products)
         _spectral2_four(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work)
         return
     w1 = work[0]

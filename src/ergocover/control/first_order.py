@@ -102,9 +102,14 @@ class FirstOrderStats(ControllerStats):
 class _Geometry:
     """Constants of one obstacle set and avoidance options, computed once, not every step."""
 
-    def __init__(self, obs: ObstacleSet, opts: AvoidanceOptions | None, step: float) -> None:
+    def __init__(
+        self, obs: ObstacleSet, opts: AvoidanceOptions | None, u_max: float, dt: float
+    ) -> None:
+        step = u_max * dt
         self.obstacles = obs
         self.options = opts
+        # the compiled step and the numpy tables use both, not only their product
+        self.limits = (u_max, dt)
         self.keepout = np.asarray(obs.keepout, dtype=float)
         self.influence = np.asarray(obs.influence, dtype=float)
         self.m_static = int(self.keepout.shape[0])
@@ -1024,9 +1029,9 @@ class FirstOrderController:
             geo is None
             or geo.obstacles is not obs
             or geo.options is not self.avoidance
-            or geo.step != self.u_max * self.dt  # u_max or dt set on the controller
+            or geo.limits != (self.u_max, self.dt)  # u_max or dt set on the controller
         ):
-            geo = _Geometry(obs, self.avoidance, self.u_max * self.dt)
+            geo = _Geometry(obs, self.avoidance, self.u_max, self.dt)
             self._geo = geo
             self._buf = None
             self._compiled = None
