@@ -79,7 +79,7 @@ def test_numba_matches_numpy_one_agent() -> None:
     ids=["2-agents", "3-agents", "5-agents-blas"],
 )
 def test_numba_matches_numpy_small_teams(positions: str) -> None:
-    # 2 to 4 agents take the four-lane pass (spare lanes for 2 and 3), 5 the BLAS products
+    # small teams: one agent has its own pass, the others the BLAS products
     pytest.importorskip("numba")
     problem = prepare("paper-fig3", [f"agents.positions={positions}"])
     a, b = _pair(_first_order(problem))
@@ -89,8 +89,8 @@ def test_numba_matches_numpy_small_teams(positions: str) -> None:
 @pytest.mark.parametrize("agents", [2, 3, 4])
 def test_compiled_sums_do_not_drift_over_a_whole_run(agents: int) -> None:
     # the sums grow with t (the constant mode to N t): each step's increment must be rounded
-    # once at their size, or the kernels part by 3e-13 of S over a run (found by a re-check,
-    # after 2,700 steps)
+    # once at their size, or the kernels part by 3e-13 of S over a run (a four-lane pass that
+    # folded S into its products did, after 2,700 steps)
     pytest.importorskip("numba")
     positions = [[0.35, 0.70], [0.62, 0.25], [0.9, 0.9], [0.1, 0.4]][:agents]
     problem = prepare("paper-fig3", [f"agents.positions={positions}"])
@@ -105,12 +105,8 @@ def test_compiled_sums_do_not_drift_over_a_whole_run(agents: int) -> None:
 
 @pytest.mark.parametrize("agents", [0, 1, 2, 3, 4, 5])
 def test_compiled_harmonic_sums_of_every_small_team(agents: int) -> None:
-    # each team size takes its own path: no agents (every agent failed) and 5 the BLAS
-    # products, one agent its own pass, 2 to 4 the four-lane pass (spare lanes for 2 and 3),
-    # here compiled with bounds checks, which the cached kernels lack
+    # no agents (every agent failed) and 2 to 5 take the BLAS products, one agent its own pass
     pytest.importorskip("numba")
-    from numba import njit
-
     from ergocover.control import _numba
 
     basis = FourierBasis(Domain((1.0, 1.5)), 7)
@@ -136,10 +132,7 @@ def test_compiled_harmonic_sums_of_every_small_team(agents: int) -> None:
     frame = np.full((agents + 2, 2), 12345.0)
     b = frame[1 : agents + 1]
     head = (ker.cos_t, ker.sin_t, ker.a, ker.fd, ker.lam, mu, got, 0.7, 1e-3)
-    if 2 <= agents <= 4:
-        njit(boundscheck=True)(_numba._spectral2_four.py_func)(*head, b, ker.work)
-    else:
-        _numba.spectral2(*head, ker.tmp, ker.g, b, ker.work)
+    _numba.spectral2(*head, ker.tmp, ker.g, b, ker.work)
     assert np.all(frame[0] == 12345.0) and np.all(frame[-1] == 12345.0)
     ws = StepWorkspace(basis, agents)
     ws.tables(x)

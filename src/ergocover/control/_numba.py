@@ -382,104 +382,20 @@ def _spectral2_one(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work):
 
 
 @njit(cache=True, fastmath=_FAST)
-def _spectral2_four(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work):
-    """:func:`spectral2` for 2 to 4 agents: one pass over the modes, four agents per lane.
-
-    Per row ``ia`` of ``S`` it adds the step (``dt (C^a)^T C^b`` times ``a_1``, formed apart
-    in ``work[3, 0]`` and added with one rounding), then, in a
-    loop with no stores (so that it vectorises), forms ``G = Lambda (S - A mu)`` and both
-    contractions for all four agents at once; ``G`` is never stored. A team of fewer than four
-    repeats its last agent's rows in the spare lanes with weight 0: the sums of ``S`` are
-    unchanged and the spare lanes' ``B`` are dropped. Three BLAS products, which this replaces,
-    cost twice as much at figure 3's size (4 agents, 2,500 modes). The same sums in another
-    order (agrees to rounding).
-    """
-    n_agents = cos_t.shape[1]
-    m = cos_t.shape[2]
-    c1 = work[0]
-    u1 = work[1]
-    u2 = work[2]
-    for j in range(n_agents):
-        for i in range(m):
-            c1[j, i] = cos_t[1, j, i] * a[1, i] * dt
-            u1[j, i] = a[1, i] * cos_t[1, j, i]
-            u2[j, i] = fd[1, i] * sin_t[1, j, i]
-    last = n_agents - 1
-    j1 = min(1, last)
-    j2 = min(2, last)
-    j3 = min(3, last)
-    c10, c11, c12, c13 = c1[0], c1[j1], c1[j2], c1[j3]
-    u10, u11, u12, u13 = u1[0], u1[j1], u1[j2], u1[j3]
-    u20, u21, u22, u23 = u2[0], u2[j1], u2[j2], u2[j3]
-    inc = work[3, 0]
-    bx0 = bx1 = bx2 = bx3 = 0.0
-    by0 = by1 = by2 = by3 = 0.0
-    for ia in range(m):
-        a0 = a[0, ia]
-        w0 = cos_t[0, 0, ia] * a0
-        w1 = cos_t[0, j1, ia] * a0 if n_agents > 1 else 0.0
-        w2 = cos_t[0, j2, ia] * a0 if n_agents > 2 else 0.0
-        w3 = cos_t[0, j3, ia] * a0 if n_agents > 3 else 0.0
-        tr = traj[ia]
-        mr = mu[ia]
-        lr = lam[ia]
-        # the step's increment first, then one rounding at the size of S: in one expression
-        # the fast-math contraction would fold S into the chain of products (four roundings
-        # at the size of S, a drift of 3e-13 of S over 6,000 steps)
-        for ib in range(m):
-            inc[ib] = w0 * c10[ib] + w1 * c11[ib] + w2 * c12[ib] + w3 * c13[ib]
-        for ib in range(m):
-            tr[ib] = tr[ib] + inc[ib]
-        p0 = p1 = p2 = p3 = 0.0
-        q0 = q1 = q2 = q3 = 0.0
-        for ib in range(m):
-            gv = lr[ib] * (tr[ib] - agent_time * mr[ib])
-            p0 += u10[ib] * gv
-            p1 += u11[ib] * gv
-            p2 += u12[ib] * gv
-            p3 += u13[ib] * gv
-            q0 += u20[ib] * gv
-            q1 += u21[ib] * gv
-            q2 += u22[ib] * gv
-            q3 += u23[ib] * gv
-        f0 = fd[0, ia]
-        bx0 += f0 * sin_t[0, 0, ia] * p0
-        by0 += a0 * cos_t[0, 0, ia] * q0
-        bx1 += f0 * sin_t[0, j1, ia] * p1
-        by1 += a0 * cos_t[0, j1, ia] * q1
-        bx2 += f0 * sin_t[0, j2, ia] * p2
-        by2 += a0 * cos_t[0, j2, ia] * q2
-        bx3 += f0 * sin_t[0, j3, ia] * p3
-        by3 += a0 * cos_t[0, j3, ia] * q3
-    # spare lanes repeat the last agent: write them first, so that the real one wins
-    b[j3, 0] = bx3
-    b[j3, 1] = by3
-    b[j2, 0] = bx2
-    b[j2, 1] = by2
-    b[j1, 0] = bx1
-    b[j1, 1] = by1
-    b[0, 0] = bx0
-    b[0, 1] = by0
-
-
-@njit(cache=True, fastmath=_FAST)
 def spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work):
     """Eq. 5 and 16 in 2-D: add this step to ``S_k`` and return every ``B_j`` in ``b``.
 
     Separable: with per-axis rows ``C^a_j = a_0 cos_0(x_j)`` and ``C^b_j = cos_1(x_j)``, the
     step adds ``dt (C^a)^T C^b`` (times ``a_1``) to ``S``; with ``G = Lambda (S - A mu)``,
     ``B_j = (fd_0 sin_0 . (G U1_j), a_0 cos_0 . (G U2_j))``, ``U1 = a_1 cos_1``,
-    ``U2 = fd_1 sin_1``. From 5 agents up the three products are BLAS matrix products
-    (``work`` holds the ``(4, N, m)`` rows); one agent takes :func:`_spectral2_one` and 2 to 4
-    agents :func:`_spectral2_four`, single passes with no BLAS call to pay for.
+    ``U2 = fd_1 sin_1``. The three products are BLAS matrix products (``work`` holds the
+    ``(4, N, m)`` rows), faster than loops from 4 agents up; one agent takes
+    :func:`_spectral2_one` (no BLAS call to pay for).
     """
     n_agents = cos_t.shape[1]
     m = cos_t.shape[2]
     if n_agents == 1:
         _spectral2_one(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work)
-        return
-    if 2 <= n_agents <= 4:  # (no agents, with every agent failed, take the products)
-        _spectral2_four(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, b, work)
         return
     w1 = work[0]
     w2 = work[1]
