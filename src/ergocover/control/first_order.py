@@ -113,7 +113,6 @@ class _Geometry:
         self.keepout = np.asarray(obs.keepout, dtype=float)
         self.influence = np.asarray(obs.influence, dtype=float)
         self.m_static = int(self.keepout.shape[0])
-        self.step = step
         self.reach_sq = reach_squared(self.keepout, step)
         self.outer_sq = self.influence**2 * PREFILTER_SLACK
         keep = band = 0.0
