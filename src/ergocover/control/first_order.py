@@ -110,6 +110,7 @@ class _Geometry:
         self.options = opts
         # the compiled step and the numpy tables use both, not only their product
         self.limits = (u_max, dt)
+        self.step = step  # the longest step u_max dt
         self.keepout = np.asarray(obs.keepout, dtype=float)
         self.influence = np.asarray(obs.influence, dtype=float)
         self.m_static = int(self.keepout.shape[0])
@@ -128,9 +129,7 @@ class _Geometry:
 class _Buffers:
     """Per-agent-count buffers of the numpy step."""
 
-    def __init__(
-        self, basis: FourierBasis, geo: _Geometry, n_agents: int, dense: bool, step: float
-    ) -> None:
+    def __init__(self, basis: FourierBasis, geo: _Geometry, n_agents: int, dense: bool) -> None:
         m_static = geo.m_static
         self.n_agents = n_agents
         self.spectral = StepWorkspace(basis, n_agents)
@@ -152,7 +151,7 @@ class _Buffers:
             )
             self.table = np.ascontiguousarray(geo.table[:, self.column])
             self.r = np.empty((n_agents, width, basis.ndim))
-            self.clear = _ClearanceTests(geo, basis.domain.upper, n_agents, step)
+            self.clear = _ClearanceTests(geo, basis.domain.upper, n_agents)
             self.ok = np.empty((n_agents, width), dtype=bool)
 
 
@@ -177,7 +176,8 @@ class _ClearanceTests:
     finite (an infinite centre would pass them) skip the tables, so the guard reports them.
     """
 
-    def __init__(self, geo: _Geometry, upper: FloatArray, n_agents: int, step: float) -> None:
+    def __init__(self, geo: _Geometry, upper: FloatArray, n_agents: int) -> None:
+        step = geo.step
         m = geo.m_static
         width = m + n_agents
         slack = 1.0 + 1e-9
@@ -1041,7 +1041,7 @@ class FirstOrderController:
         if buf is None or buf.n_agents != n_agents:
             opts = self.avoidance
             dense = opts is not None and opts.inter_agent and 1 < n_agents <= _DENSE_AGENTS
-            buf = _Buffers(self.basis, geo, n_agents, dense, self.u_max * self.dt)
+            buf = _Buffers(self.basis, geo, n_agents, dense)
             self._buf = buf
         return buf
 
