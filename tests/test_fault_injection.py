@@ -397,7 +397,7 @@ def _npz_with(good: bytes, key: str | None, action: str, seed: int) -> bytes:
     elif action == "scalar":
         arrays[key] = np.asarray(rng.normal())
     else:  # random values, same shape
-        arrays[key] = rng.normal(size=v.shape) * 10 ** rng.integers(-3, 30)
+        arrays[key] = rng.normal(size=v.shape) * 10.0 ** int(rng.integers(-3, 30))
     buf = io.BytesIO()
     np.savez(buf, **arrays)
     return buf.getvalue()
