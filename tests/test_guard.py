@@ -5,12 +5,16 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ergocover.control.avoidance import AvoidanceOptions
 from ergocover.control.first_order import FirstOrderController
+from ergocover.control.safety.braking import braking_distance, braking_path_clear
 from ergocover.control.second_order import SecondOrderController
 from ergocover.core.basis import FourierBasis
 from ergocover.core.densities import Uniform
@@ -59,6 +63,14 @@ CASES: list[tuple[str, Callable[[], object]]] = [
     (
         "second order: faster than it can brake from (20 m/s, cap 3.2)",
         lambda: second().step(positions=[[0.2, 0.5]], velocities=[[20.0, 0.0]]),
+    ),
+    (
+        "second order: full braking would run into an obstacle (speed 3, 0.03 from it)",
+        lambda: second().step(positions=[[0.37, 0.5]], velocities=[[3.0, 0.0]]),
+    ),
+    (
+        "second order: full braking would leave the domain (speed 3, 0.02 from the wall)",
+        lambda: second().step(positions=[[0.98, 0.2]], velocities=[[3.0, 0.0]]),
     ),
     (
         "a measured position that is NaN",
@@ -153,6 +165,70 @@ def test_recover_brakes_a_second_order_agent_that_is_too_fast() -> None:
     assert u[0, 0] == pytest.approx(-100.0) and ctrl.stats.recoveries == 1
 
 
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_second_order_guard_tests_the_braking_invariant_of_the_measured_state(
+    kernel: str,
+) -> None:
+    """A measured state from which full braking runs into an obstacle or out of the box raises
+    on both kernels; the same speed along the obstacle, or away from it, does not; and a state
+    whose braking just stops short of the obstacle is accepted."""
+    f_max, dt = 100.0, 0.005
+    d_stop = float(braking_distance(3.0, f_max, dt))
+    body = 0.5 - 0.1  # left edge of the obstacle on the line y = 0.5
+    cases = [
+        ([[0.37, 0.5]], [[3.0, 0.0]], "obstacle 0"),
+        ([[0.5, 0.37]], [[0.0, 3.0]], "obstacle 0"),
+        ([[0.98, 0.2], [0.1, 0.1]], [[3.0, 0.0], [0.0, 0.0]], "agent 0 .*domain's boundary"),
+        ([[0.1, 0.1], [0.2, 0.03]], [[0.0, 0.0], [0.0, -3.0]], "agent 1 .*domain's boundary"),
+    ]
+    for x, v, match in cases:
+        ctrl = second()
+        ctrl.kernel = kernel
+        with pytest.raises(UnsafeStateError, match=match):
+            ctrl.step(positions=x, velocities=v)
+    for x, v in [
+        ([[0.37, 0.5]], [[0.0, 3.0]]),  # along the obstacle
+        ([[0.37, 0.5]], [[-3.0, 0.0]]),  # away from it
+        ([[body - d_stop - 2e-3, 0.5]], [[3.0, 0.0]]),  # stops short (inside the band)
+    ]:
+        ctrl = second()
+        ctrl.kernel = kernel
+        u = ctrl.step(positions=x, velocities=v)
+        assert np.linalg.norm(u, axis=1).max() <= 100.0
+    # a fraction of a millimetre too close: the test is sharp (2e-3 is about v dt / 8)
+    ctrl = second()
+    ctrl.kernel = kernel
+    with pytest.raises(UnsafeStateError, match="obstacle 0"):
+        ctrl.step(positions=[[body - d_stop + 1e-4, 0.5]], velocities=[[3.0, 0.0]])
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_recover_lets_the_filter_brake_an_agent_that_cannot_stop_in_time(kernel: str) -> None:
+    ctrl = second("recover")
+    ctrl.kernel = kernel
+    u = ctrl.step(positions=[[0.37, 0.5], [0.1, 0.1]], velocities=[[3.0, 0.0], [0.0, 0.0]])
+    assert u[0] == pytest.approx([-100.0, 0.0]) and ctrl.stats.recoveries == 1
+
+
+@pytest.mark.filterwarnings("ignore::ergocover.core.errors.UnprovenStepWarning")
+def test_a_moving_obstacle_is_left_to_the_filter() -> None:
+    """Where a moving obstacle will be is unknown, so the guard does not test braking against
+    it (the filter grows its ball instead); the same state against a static one raises."""
+    ctrl = second()
+    x, v = [[0.37, 0.5]], [[3.0, 0.0]]
+    u = ctrl.step(
+        positions=x, velocities=v, obstacle_centers=[[0.5, 0.5]], obstacle_velocities=[[0.0, 0.5]]
+    )
+    assert np.linalg.norm(u[0]) <= 100.0 * (1 + 1e-12)
+    with pytest.raises(UnsafeStateError, match="obstacle 0"):
+        second().step(
+            positions=x,
+            velocities=v,
+            obstacle_centers=[[0.5, 0.5]],
+            obstacle_velocities=[[0.0, 0.0]],
+        )
+
+
 def test_bad_on_unsafe_value_is_a_configuration_error() -> None:
     with pytest.raises(ErgocoverError, match="on_unsafe must be one of raise, recover"):
         first("ignore")
@@ -209,7 +285,12 @@ def test_agents_closer_than_their_keepout_are_pushed_apart(kernel: str, on_unsaf
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         ctrl.step(positions=x)
-    warned = [w for w in caught if issubclass(w.category, UnsafeStateWarning)]
+    from ergocover.core.errors import UnprovenStepWarning
+
+    # the coincident pairs cannot be proven apart after this step either: said separately
+    unproven = [w for w in caught if issubclass(w.category, UnprovenStepWarning)]
+    assert len(unproven) == 1 and "pairs of agents the pair filter" in str(unproven[0].message)
+    warned = [w for w in caught if w.category is UnsafeStateWarning]
     assert len(warned) == (1 if on_unsafe == "raise" else 0)
     if warned:
         assert "0 and 2 (0 apart)" in str(warned[0].message)
@@ -278,3 +359,98 @@ def test_second_order_steering_out_of_a_margin_at_a_wall_stays_in_the_box() -> N
     assert ctrl.stats.margin_exits > 0
     gap = np.linalg.norm(x[0] - near_wall.centers[0]) - near_wall.keepout[0]
     assert gap > -0.01  # it is leaving the margin, along the obstacle
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_a_cornered_agent_is_reported_at_the_step(kernel: str) -> None:
+    """Among moving obstacles an agent can be cornered (no control can be proven clear): the
+    step warns (UnprovenStepWarning, a kind of UnsafeStateWarning), on both orders and both
+    kernels, and a clear step does not."""
+    import warnings
+
+    from ergocover.core.errors import UnprovenStepWarning, UnsafeStateWarning
+
+    assert issubclass(UnprovenStepWarning, UnsafeStateWarning)
+    x = np.array([[0.02, 0.02], [0.8, 0.8]])
+    one = first()
+    one.kernel = kernel
+    two = second()
+    two.kernel = kernel
+
+    # a ball that will cover the corner the agent is in, and one bearing down on it
+    def check(ctrl: FirstOrderController | SecondOrderController, step: Callable[[], Any]) -> None:
+        with pytest.warns(UnprovenStepWarning, match=r"step 1 \(t = .*\): 1 agent cornered"):
+            u = step()
+        assert ctrl.stats.cornered == 1
+        assert np.linalg.norm(u, axis=1).max() <= ctrl.bound * (1 + 1e-12)
+
+    check(
+        one,
+        lambda: one.step(
+            positions=x, obstacle_centers=[[0.14, 0.14]], next_obstacle_centers=[[0.09, 0.09]]
+        ),
+    )
+    check(
+        two,
+        lambda: two.step(
+            positions=x,
+            velocities=np.zeros((2, 2)),
+            obstacle_centers=[[0.12, 0.12]],
+            obstacle_velocities=[[-4.0, -4.0]],
+        ),
+    )
+    # far from the obstacle nothing is said; turned off, nothing either
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UnprovenStepWarning)
+        first().step(
+            positions=x, obstacle_centers=[[0.5, 0.5]], next_obstacle_centers=[[0.5, 0.49]]
+        )
+        quiet = first()
+        quiet.warn_unproven = False
+        quiet.step(
+            positions=x, obstacle_centers=[[0.14, 0.14]], next_obstacle_centers=[[0.09, 0.09]]
+        )
+        assert quiet.stats.cornered == 1
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    near_wall=st.booleans(),
+    speed=st.floats(0.0, 1.0),
+)
+def test_an_accepted_measured_state_stays_safe(
+    kernel: str, seed: int, near_wall: bool, speed: float
+) -> None:
+    """The guard's promise for second-order agents: a measured state it accepts (anywhere
+    outside the obstacle, margins included, at up to ``v_max`` in any direction) is kept out
+    of the obstacle and in the box by the steps that follow; one it rejects is one whose full
+    braking runs into the obstacle or out of the box. Without the braking test 186 of 3,000
+    such states near the obstacle were accepted and then driven into it."""
+    rng = np.random.default_rng(seed)
+    ctrl = second()
+    ctrl.kernel = kernel
+    v_max = float(ctrl.scaling.v_max)
+    if near_wall:
+        x = np.array([rng.uniform(0.0, 0.06), rng.uniform(0.05, 0.95)])
+        x = x if rng.random() < 0.5 else 1.0 - x
+    else:
+        angle = rng.uniform(0.0, 2.0 * np.pi)
+        x = 0.5 + rng.uniform(0.1 + 1e-6, 0.19) * np.array([np.cos(angle), np.sin(angle)])
+    v = rng.normal(size=2)
+    v *= speed * v_max / max(float(np.linalg.norm(v)), 1e-12)
+    xs, vs = x[None].copy(), v[None].copy()
+    try:
+        u = ctrl.step(positions=xs, velocities=vs)
+    except UnsafeStateError:
+        domain = BASIS.domain
+        clear = braking_path_clear(xs, vs, 100.0, 0.005, domain, OBSTACLES.centers, OBSTACLES.radii)
+        assert not clear[0]
+        return
+    for _ in range(60):
+        xs, vs = xs + vs * ctrl.dt, vs + u * ctrl.dt
+        assert np.linalg.norm(xs[0] - 0.5) >= 0.1
+        assert np.all((xs >= 0.0) & (xs <= 1.0))
+        u = ctrl.step(positions=xs, velocities=vs)
+        assert np.linalg.norm(u[0]) <= 100.0 * (1.0 + 1e-12)

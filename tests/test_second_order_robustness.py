@@ -198,6 +198,35 @@ def test_the_cli_warns_about_cornered_agents(tmp_path: Path) -> None:
     assert s["cornered"] > 0 and s["samples_inside_obstacles"] == 0
     assert f"warning: {s['cornered']} agent-steps cornered" in r.stderr
     assert "Traceback" not in r.stderr
+    assert "UnprovenStepWarning" not in r.stderr  # said once, in the CLI's own words
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_a_run_reports_its_cornered_steps_once(kernel: str) -> None:
+    """The engine turns the per-step warning off while it runs and gives the total once, at
+    the caller's line; the controller warns per step again afterwards."""
+    from ergocover.core.errors import UnprovenStepWarning
+    from ergocover.sim.engine import Simulation
+
+    sets = ["agents.positions=null", "agents.count=4", "simulation.duration=1", MOVING]
+    problem = prepare("paper-fig7", [*sets, f"simulation.engine={kernel}"], 1)
+    sim = Simulation(problem)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sim.run()
+    cornered = sim.ctrl.stats.cornered
+    assert cornered > 0
+    unproven = [w for w in caught if issubclass(w.category, UnprovenStepWarning)]
+    assert len(unproven) == 1
+    assert f"steps 1-200: {cornered} agent-step" in str(unproven[0].message)
+    assert unproven[0].filename == __file__
+    assert isinstance(sim.ctrl, SecondOrderController) and sim.ctrl.warn_unproven
+    # a run with nothing cornered says nothing
+    quiet = Simulation(prepare("paper-fig7", ["simulation.duration=1"], 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UnprovenStepWarning)
+        quiet.run()
+    assert quiet.ctrl.stats.cornered == 0
 
 
 @pytest.mark.parametrize("kernel", KERNELS)

@@ -47,6 +47,7 @@ _EXPORTS: dict[str, str] = {
     "ScenarioError": "ergocover.core.errors",
     "UnsafeStateError": "ergocover.core.errors",
     "UnsafeStateWarning": "ergocover.core.errors",
+    "UnprovenStepWarning": "ergocover.core.errors",
     "NonFiniteStateError": "ergocover.core.errors",
     # geometry
     "CircularObstacle": "ergocover.geometry.obstacles",
@@ -94,6 +95,7 @@ __all__ = [
     "SecondOrderController",
     "Summary",
     "Uniform",
+    "UnprovenStepWarning",
     "UnsafeStateError",
     "UnsafeStateWarning",
     "__version__",

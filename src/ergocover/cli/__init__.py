@@ -23,7 +23,7 @@ from ergocover.cli._files import (
     os_reason,
     write_figures,
 )
-from ergocover.core.errors import ErgocoverError
+from ergocover.core.errors import ErgocoverError, UnprovenStepWarning
 
 app = typer.Typer(
     add_completion=False,
@@ -310,17 +310,24 @@ def run(
         _guard(lambda: sim.save(folder))
     notice = _CompileNotice(sim, not quiet and getattr(problem.controller, "kernel", "") == "numba")
     try:
-        complete = _guard(  # e.g. the disk fills up under the streamed records
-            lambda: sim.run(
-                progress=progress,
-                stop=flag,
-                checkpoint=save_state,
-                checkpoint_every=every,
+        with warnings.catch_warnings(record=True) as during:
+            warnings.simplefilter("always")
+            complete = _guard(  # e.g. the disk fills up under the streamed records
+                lambda: sim.run(
+                    progress=progress,
+                    stop=flag,
+                    checkpoint=save_state,
+                    checkpoint_every=every,
+                )
             )
-        )
     finally:
         notice.cancel()
     progress.close()
+    # the run's UnprovenStepWarning is in the summary lines below, with the clearances
+    for text in dict.fromkeys(
+        str(w.message) for w in during if not issubclass(w.category, UnprovenStepWarning)
+    ):
+        typer.echo(f"warning: {text}", err=True)
     _signals.defer()  # the result files are written whole, then the signal acts
     from ergocover.sim.coverage import with_coverage  # the share seen by the sensors
 
@@ -380,8 +387,10 @@ def run(
             if closest is None or not math.isfinite(float(closest))
             else f"  closest agents={closest:.4f}"
         )
+        # a partial run's phi is at the last completed step, not at the planned T
+        at = "T" if s.complete else f"t={s.steps_completed * problem.config.dt:g}"
         typer.echo(
-            f"{name}{partial}: phi(T)={s['phi_final']:.3e}  min clearance="
+            f"{name}{partial}: phi({at})={s['phi_final']:.3e}  min clearance="
             f"{'n/a' if clear is None else f'{clear:.4f}'}  inside obstacles="
             f"{s['samples_inside_obstacles']}{agents}  filter={s['safety_filter_acted']}  "
             f"wall={s['wall_time_s']:.2f}s  -> {folder}"
@@ -407,6 +416,13 @@ def run(
                 err=True,
             )
         below = s["samples_below_agent_keepout"]
+        if s["pair_conflicts"] and not below:
+            typer.echo(
+                f"warning: {s['pair_conflicts']} agent pairs the pair filter could not keep "
+                "apart without sending an agent into an obstacle's path (none came closer "
+                "than the keep-out); see 'Agents' in docs/method.md",
+                err=True,
+            )
         if below:
             # the documented exception among moving obstacles (docs/method.md): never silent
             typer.echo(

@@ -21,7 +21,8 @@ filter:
 It hands back to numpy, so that every rare branch has one implementation:
 
 * *before* it changes anything (status 1) when the state is not plainly clear (an agent in a
-  keep-out margin, inside, outside the box, or faster than the cap): the guard's cases;
+  keep-out margin, inside, outside the box, faster than the cap, or whose braking from the
+  measured state enters a static keep-out ball or leaves the box): the guard's cases;
 * *after* the law (status 2) when, among moving obstacles, neither the proposal, the blend nor
   braking is clear for some agent: the controller then runs the numpy braking filter, with its
   escape fan, on the law's controls.
@@ -55,6 +56,7 @@ register_jitable(braking.braking_length)
 FloatArray = NDArray[np.float64]
 
 _BRAKE_TOL = _tolerances.BRAKE_TOL
+_MEASURED_SLACK = _tolerances.MEASURED_BRAKE_SLACK
 _PAIR_INFLATE = _tolerances.PAIR_INFLATE
 _HEAD_ON_TOL = _tolerances.HEAD_ON_TOL
 
@@ -70,8 +72,10 @@ def _sources_hash() -> int:
 
 
 @register_jitable
-def _segment_clear(start, vel, f_max, dt, upper, centers, keepout, speeds, moving):
-    """:func:`~ergocover.control.safety.braking.segment_safe` for one agent ``(n,)``."""
+def _segment_clear(start, vel, f_max, dt, upper, centers, keepout, speeds, moving, tol, measured):
+    """:func:`~ergocover.control.safety.braking.segment_safe` for one agent ``(n,)``, with the
+    allowance ``tol``; ``measured``: the guard's test of a measured state, which leaves out the
+    obstacles that move (as :func:`~ergocover.control.safety.braking.braking_path_clear`)."""
     n = start.shape[0]
     s2 = 0.0
     for i in range(n):
@@ -82,12 +86,14 @@ def _segment_clear(start, vel, f_max, dt, upper, centers, keepout, speeds, movin
     for i in range(n):
         vh = vel[i] / div
         end = start[i] + dist * vh
-        low_ok = (vh >= 0 and start[i] >= 0) or end >= _BRAKE_TOL
-        high_ok = (vh <= 0 and start[i] <= upper[i]) or end <= upper[i] - _BRAKE_TOL
+        low_ok = (vh >= 0 and start[i] >= 0) or end >= tol
+        high_ok = (vh <= 0 and start[i] <= upper[i]) or end <= upper[i] - tol
         if not (low_ok and high_ok):
             return False
     horizon = dt * (math.floor(speed / (f_max * dt)) + 1.0) + dt
     for m in range(centers.shape[0]):
+        if measured and moving and speeds[m] > 0:
+            continue
         along = 0.0
         for i in range(n):
             along += (start[i] - centers[m, i]) * (vel[i] / div)
@@ -96,8 +102,8 @@ def _segment_clear(start, vel, f_max, dt, upper, centers, keepout, speeds, movin
         for i in range(n):
             c = (start[i] - centers[m, i]) + s * (vel[i] / div)
             d2 += c * c
-        need = keepout[m] + (_BRAKE_TOL if along < 0 else 0.0)
-        if moving:
+        need = keepout[m] + (tol if along < 0 else 0.0)
+        if moving and not measured:
             need = need + speeds[m] * horizon
         if not math.sqrt(d2) >= need:
             return False
@@ -233,6 +239,14 @@ def _entry_points(token: int):
                 s2 += v[j, i] * v[j, i]
             if s2 > cap_sq:
                 return 1
+        # nor does braking from the measured state run into a static keep-out ball or a wall (a
+        # stricter test than the numpy guard's, which raises for the obstacles themselves)
+        slack = 0.5 * _MEASURED_SLACK * np.max(upper)
+        for j in range(n_agents):
+            if not _segment_clear(
+                x[j], v[j], f_max, dt, upper, centers[:n_obs], keepout, speeds, moving, -slack, True
+            ):
+                return 1
         _numba.tables(x, omega1, cos_t, sin_t)
         if n == 2:
             _numba.spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
@@ -322,7 +336,17 @@ def _entry_points(token: int):
                 for i in range(n):
                     v_next[i] = v_next[i] * scale
             if _segment_clear(
-                start, v_next, f_max, dt, upper, centers[:n_obs], keepout, speeds, moving
+                start,
+                v_next,
+                f_max,
+                dt,
+                upper,
+                centers[:n_obs],
+                keepout,
+                speeds,
+                moving,
+                _BRAKE_TOL,
+                False,
             ):
                 for i in range(n):
                     out[j, i] = (v_next[i] - v[j, i]) / dt
@@ -338,13 +362,33 @@ def _entry_points(token: int):
                 v_brake[i] = 0.0 if vs <= cut else v[j, i] - factor * v[j, i]
                 v_mid[i] = 0.5 * (v_next[i] + v_brake[i])
             if _segment_clear(
-                start, v_mid, f_max, dt, upper, centers[:n_obs], keepout, speeds, moving
+                start,
+                v_mid,
+                f_max,
+                dt,
+                upper,
+                centers[:n_obs],
+                keepout,
+                speeds,
+                moving,
+                _BRAKE_TOL,
+                False,
             ):
                 for i in range(n):
                     out[j, i] = (v_mid[i] - v[j, i]) / dt
                 continue
             if moving and not _segment_clear(
-                start, v_brake, f_max, dt, upper, centers[:n_obs], keepout, speeds, moving
+                start,
+                v_brake,
+                f_max,
+                dt,
+                upper,
+                centers[:n_obs],
+                keepout,
+                speeds,
+                moving,
+                _BRAKE_TOL,
+                False,
             ):
                 for m in range(n_obs):
                     if speeds[m] > 0:

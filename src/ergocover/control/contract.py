@@ -17,6 +17,9 @@ read private attributes. :func:`check_controller` runs the contract's checks, as
 from __future__ import annotations
 
 import copy
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -24,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ergocover.core.basis import FourierBasis
-from ergocover.core.errors import ErgocoverError
+from ergocover.core.errors import ErgocoverError, UnprovenStepWarning
 from ergocover.core.metric import ErgodicMetric
 
 FloatArray = NDArray[np.float64]
@@ -285,6 +288,114 @@ class ControllerStats:
             key = f"stats.{f.name}"
             if key in state:
                 setattr(self, f.name, type(getattr(self, f.name))(np.asarray(state[key]).item()))
+
+
+def unproven_counts(stats: ControllerStats) -> tuple[int, int]:
+    """``(cornered, pair_conflicts)``: the counters :func:`warn_unproven` compares.
+
+    Parameters
+    ----------
+    stats
+        A controller's counters.
+
+    Returns
+    -------
+    tuple of int
+        The two counters now.
+    """
+    return stats.cornered, stats.pair_conflicts
+
+
+def describe_unproven(cornered: int, conflicts: int, unit: str = "agent") -> str:
+    """What a step (or a run) could not prove safe, in words (empty when nothing).
+
+    Parameters
+    ----------
+    cornered
+        Agents (or agent-steps) cornered among moving obstacles.
+    conflicts
+        Pairs the pair filter could not keep apart.
+    unit
+        ``"agent"`` for one step, ``"agent-step"`` for a run.
+
+    Returns
+    -------
+    str
+        E.g. ``"2 agents cornered (...)"``.
+    """
+    parts = []
+    if cornered > 0:
+        parts.append(
+            f"{cornered} {unit}{'s' if cornered != 1 else ''} cornered (no control could "
+            "be proven clear of where the moving obstacles may be; each took the candidate "
+            "with the most room; stats.cornered)"
+        )
+    if conflicts > 0:
+        parts.append(
+            f"{conflicts} pair{'s' if conflicts != 1 else ''} of agents the pair filter could not "
+            "keep apart without sending an agent into an obstacle's path "
+            "(stats.pair_conflicts)"
+        )
+    return "; ".join(parts)
+
+
+def warn_unproven(
+    stats: ControllerStats,
+    before: tuple[int, int],
+    when: str,
+    stacklevel: int = 3,
+    unit: str = "agent",
+) -> None:
+    """Warn (:class:`~ergocover.core.errors.UnprovenStepWarning`) if the counters grew.
+
+    Parameters
+    ----------
+    stats
+        The controller's counters after the step (or run).
+    before
+        :func:`unproven_counts` before it.
+    when
+        Which step or run, e.g. ``"step 12 (t = 0.06)"``.
+    stacklevel
+        Passed to :func:`warnings.warn`, so the warning points at the caller's ``step``.
+    unit
+        As in :func:`describe_unproven`.
+    """
+    cornered, conflicts = unproven_counts(stats)
+    text = describe_unproven(cornered - before[0], conflicts - before[1], unit)
+    if text:
+        warnings.warn(
+            f"{when}: {text}. Safety is not proven there; slow the obstacles down, widen the "
+            "bands or margins, or check the measurements",
+            UnprovenStepWarning,
+            stacklevel=stacklevel,
+        )
+
+
+@contextmanager
+def unproven_quiet(ctrl: Any) -> Iterator[None]:
+    """Turn off a controller's per-step :class:`~ergocover.core.errors.UnprovenStepWarning`
+    for the duration (an engine that reports the totals once), and restore it.
+
+    Parameters
+    ----------
+    ctrl
+        A controller; one without ``warn_unproven`` is left as it is.
+
+    Yields
+    ------
+    None
+        Inside the block the controller's steps do not warn.
+    """
+    if not hasattr(ctrl, "warn_unproven"):
+        yield
+        return
+    old = ctrl.warn_unproven
+    ctrl.warn_unproven = False
+    try:
+        yield
+    finally:
+        ctrl.warn_unproven = old
 
 
 class TeamSize:

@@ -35,6 +35,8 @@ from ergocover.control.contract import (
     check_observation,
     load_metric_state,
     metric_state,
+    unproven_counts,
+    warn_unproven,
 )
 from ergocover.control.safety.guard import ON_UNSAFE, GuardResult, check_state
 from ergocover.control.safety.shapes import (
@@ -279,6 +281,10 @@ class FirstOrderController:
     (True, 100)
     """
 
+    #: Warn (:class:`~ergocover.core.errors.UnprovenStepWarning`) after a step that could not be
+    #: proven safe; the engines turn it off while they run and report the totals once.
+    warn_unproven = True
+
     order: ClassVar[int] = 1
 
     basis: FourierBasis
@@ -424,6 +430,15 @@ class FirstOrderController:
         numpy.ndarray
             Velocities ``(N, n)`` with ``|u_j| <= u_max``, to apply for ``dt``.
         """
+        before = unproven_counts(self.stats)
+        u = self._step(observation, **fields)
+        if self.warn_unproven:
+            when = f"step {self.stats.steps} (t = {self.metric.time:.6g})"
+            warn_unproven(self.stats, before, when)
+        return u
+
+    def _step(self, observation: Observation | None, /, **fields: Any) -> FloatArray:
+        """:meth:`step` before its report of steps not proven safe."""
         ob = Observation.of(observation, **fields)
         x = ob.positions
         if x.ndim != 2 or x.shape[1] != self.basis.ndim:

@@ -38,12 +38,15 @@ from ergocover.control.contract import (
     check_observation,
     load_metric_state,
     metric_state,
+    unproven_counts,
+    warn_unproven,
 )
 from ergocover.control.first_order import KERNELS
 from ergocover.control.safety.braking import (
     brake_velocity,
     braking_distance,
     braking_filter,
+    braking_path_clear,
     segment_safe,
     stopping_time,
 )
@@ -180,8 +183,9 @@ class SecondOrderController:
     agent_band
         Influence band around a parked (failed) agent, which the others track around.
     on_unsafe
-        ``"raise"`` (default): a measured agent inside an obstacle, outside the domain or
-        faster than ``v_max`` raises :class:`~ergocover.core.errors.UnsafeStateError`;
+        ``"raise"`` (default): a measured agent inside an obstacle, outside the domain,
+        faster than ``v_max``, or whose full braking would run into a static obstacle or a
+        wall raises :class:`~ergocover.core.errors.UnsafeStateError`;
         ``"recover"``: it is pushed out at full force (or brakes) and counted in
         ``stats.recoveries``. Agents inside a keep-out margin are always pushed out along the
         outward normal (``stats.margin_exits``); see :mod:`~ergocover.control.safety.guard`.
@@ -236,6 +240,10 @@ class SecondOrderController:
     >>> round(float(ctrl.v_max), 2)  # the derived speed cap: it brakes within margin + band
     1.45
     """
+
+    #: Warn (:class:`~ergocover.core.errors.UnprovenStepWarning`) after a step that could not be
+    #: proven safe; the engines turn it off while they run and report the totals once.
+    warn_unproven = True
 
     order: ClassVar[int] = 2
 
@@ -608,6 +616,62 @@ class SecondOrderController:
                 stacklevel=3,
             )
         self.stats.recoveries += int(np.unique(np.concatenate([a, b[b < x.shape[0]]])).size)
+
+    def _check_braking(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        centers: FloatArray,
+        radii: FloatArray,
+        ovel: FloatArray | None,
+        skip: NDArray[np.bool_],
+    ) -> None:
+        """Raise for measured agents whose full braking runs into a static obstacle or a wall.
+
+        Such a state breaks the braking invariant
+        (:func:`~ergocover.control.safety.braking.braking_path_clear`): the filter can no
+        longer prove any control safe. With ``on_unsafe="recover"`` the filter does its best
+        (a clear turn, else braking) and the agents are counted in ``stats.recoveries``.
+        Obstacles that move (a speed or a speed bound above 0) are left to the filter's grown
+        balls and its escape fan: where one will be is not known. ``skip``: agents already
+        braked for their speed.
+        """
+        if ovel is not None and centers.shape[0]:
+            static = self._obstacle_speeds(ovel)[: centers.shape[0]] == 0.0
+            centers, radii = centers[static], radii[static]
+        domain = self.basis.domain
+        clear = braking_path_clear(x, v, self.f_max, self.dt, domain, centers, radii) | skip
+        if clear.all():
+            return
+        if self.on_unsafe == "recover":
+            self.stats.recoveries += int((~clear).sum())
+            return
+        lost = np.flatnonzero(~clear)
+        where = []
+        for j in lost[:4]:  # the error path only: name what each agent runs into
+            xj, vj = x[j : j + 1], v[j : j + 1]
+            what = "the domain's boundary"
+            if braking_path_clear(xj, vj, self.f_max, self.dt, domain, centers[:0], radii[:0])[0]:
+                hits = [
+                    str(m)
+                    for m in range(centers.shape[0])
+                    if not braking_path_clear(
+                        xj, vj, self.f_max, self.dt, domain, centers[m : m + 1], radii[m : m + 1]
+                    )[0]
+                ]
+                what = ("obstacles " if len(hits) > 1 else "obstacle ") + ", ".join(hits)
+            speed = float(np.linalg.norm(v[j]))
+            stop = float(braking_distance(speed, self.f_max, self.dt))
+            where.append(f"agent {j} (speed {speed:.4g}, stopping distance {stop:.4g}) into {what}")
+        more = f" and {lost.size - 4} more" if lost.size > 4 else ""
+        raise UnsafeStateError(
+            "unsafe measured state: braking at f_max = "
+            f"{self.f_max:g} from here would carry "
+            + "; ".join(where)
+            + more
+            + ". The braking invariant does not hold, so no control can be proven safe; check "
+            "the measurements, or use on_unsafe='recover' to let the filter try"
+        )
 
     def _with_parked(self, parked: FloatArray) -> tuple[ObstacleSet, SpeedScaling]:
         """Obstacles and speed scaling with the parked agents as balls (cached)."""
@@ -1070,6 +1134,15 @@ class SecondOrderController:
         numpy.ndarray
             Accelerations ``(N, n)`` with ``|u_j| <= F_max``, to apply for ``dt``.
         """
+        before = unproven_counts(self.stats)
+        u = self._step(observation, **fields)
+        if self.warn_unproven:
+            when = f"step {self.stats.steps} (t = {self.metric.time:.6g})"
+            warn_unproven(self.stats, before, when)
+        return u
+
+    def _step(self, observation: Observation | None, /, **fields: Any) -> FloatArray:
+        """:meth:`step` before its report of steps not proven safe."""
         ob = Observation.of(observation, **fields)
         x = ob.positions
         n = self.basis.ndim
@@ -1135,6 +1208,9 @@ class SecondOrderController:
                     f"{float(self.scaling.v_max):.4g} from which they can brake before an "
                     "obstacle; check the measurements, or use on_unsafe='recover' to brake them"
                 )
+            self._check_braking(
+                x, v, g_centers, g_radii, ovel if self.avoidance else None, too_fast
+            )
             if with_parked and parked is not None:
                 # failed agents are static obstacles for the others (tracking and braking)
                 obs, scaling = self._with_parked(parked)

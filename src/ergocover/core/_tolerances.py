@@ -54,6 +54,11 @@ SPEED_MARGIN = 1.0 - 1e-12
 #: Rounding allowance of a braking segment that runs towards a wall or an obstacle.
 BRAKE_TOL = 1e-12
 
+#: Allowance, as a fraction of the domain's longest side, of the guard's braking test of a
+#: *measured* second-order state: a state the filter made is clear by ``BRAKE_TOL``, but its
+#: velocity is ``v + u dt`` re-rounded, so the test must not read that rounding as danger.
+MEASURED_BRAKE_SLACK = 1e-9
+
 #: A cross product shorter than this fraction of its factor counts as zero (the factors are
 #: parallel), e.g. the rotation axis of 3-D boundary following.
 PARALLEL_TOL = 1e-12

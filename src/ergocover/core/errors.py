@@ -42,6 +42,18 @@ class UnsafeStateWarning(UserWarning):
     keep-out distance are pushed apart (and counted in ``stats.recoveries``)."""
 
 
+class UnprovenStepWarning(UnsafeStateWarning):
+    """A controller returned controls it could not prove safe for one step.
+
+    Among moving obstacles an agent can be *cornered* (no candidate control is clear of where
+    the obstacles may be; it takes the one with the most room, ``stats.cornered``), and two
+    agents can form a pair the pair filter cannot keep apart without sending one into an
+    obstacle's path (``stats.pair_conflicts``). Both are the documented limits of the
+    guarantee; the step says so instead of passing silently. A robot team can make them fatal
+    with ``warnings.simplefilter("error", ergocover.UnprovenStepWarning)``.
+    """
+
+
 class NonFiniteStateError(UnsafeStateError, ValueError):
     """Measured positions or velocities with a NaN or an infinity.
 

@@ -27,7 +27,13 @@ from numpy.typing import NDArray
 
 from ergocover._version import __version__
 from ergocover.control.avoidance import agent_pairs
-from ergocover.control.contract import Observation
+from ergocover.control.contract import (
+    ControllerStats,
+    Observation,
+    unproven_counts,
+    unproven_quiet,
+    warn_unproven,
+)
 from ergocover.control.dynamics import DoubleIntegrator, SingleIntegrator
 from ergocover.control.safety.braking import brake_velocity, braking_distance
 from ergocover.core._tolerances import PREFILTER_SLACK
@@ -457,6 +463,27 @@ class Simulation:
         A ``KeyboardInterrupt`` is not swallowed: the caller (the CLI) owns signals. The state
         stays consistent up to the last completed step, so :meth:`result` still works after one.
         """
+        ctrl = self.ctrl
+        stats = getattr(ctrl, "stats", None)
+        before = unproven_counts(stats) if isinstance(stats, ControllerStats) else None
+        first = self.done + 1
+        # one report for the run instead of one per step (summary.json has the counts)
+        with unproven_quiet(ctrl):
+            complete = self._run(progress, stop, checkpoint, checkpoint_every, progress_every)
+        stats = getattr(ctrl, "stats", None)
+        if before is not None and isinstance(stats, ControllerStats):
+            warn_unproven(stats, before, f"steps {first}-{self.done}", 3, "agent-step")
+        return complete
+
+    def _run(
+        self,
+        progress: ProgressFn | None,
+        stop: StopFlag | None,
+        checkpoint: CheckpointFn | None,
+        checkpoint_every: int,
+        progress_every: int,
+    ) -> bool:
+        """:meth:`run` inside its report of steps not proven safe."""
         p = self.problem
         cfg = self.config
         dt = self.dt

@@ -38,6 +38,8 @@ from ergocover.control.contract import (
     TeamSize,
     load_metric_state,
     metric_state,
+    unproven_counts,
+    warn_unproven,
 )
 from ergocover.control.safety.moving import boundary_following, filter_step_moving
 from ergocover.control.safety.static import clip_to_bound, filter_velocities, reach_squared
@@ -92,6 +94,10 @@ class PeerController:
         Keep-out distance ``D`` between agents (``agent_radius + agent_margin``); 0 turns the
         pair filter off.
     """
+
+    #: Warn (:class:`~ergocover.core.errors.UnprovenStepWarning`) after a step that could not be
+    #: proven safe; the engines turn it off while they run and report the totals once.
+    warn_unproven = True
 
     order: ClassVar[int] = 1
     method: ClassVar[str] = "peer"
@@ -156,6 +162,15 @@ class PeerController:
         numpy.ndarray
             Velocities ``(N, n)`` with ``|u_j| <= u_max``, safe for one period.
         """
+        before = unproven_counts(self.stats)
+        u = self._step(observation, **fields_)
+        if self.warn_unproven:
+            when = f"step {self.stats.steps} (t = {self.metric.time:.6g})"
+            warn_unproven(self.stats, before, when)
+        return u
+
+    def _step(self, observation: Observation | None, /, **fields_: Any) -> FloatArray:
+        """:meth:`step` before its report of steps not proven safe."""
         ob = Observation.of(observation, **fields_)
         x = ob.positions
         n = self.basis.ndim

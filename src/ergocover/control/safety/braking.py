@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ergocover.control.safety._fan import best_candidate, fan, obstacle_clearance
-from ergocover.core._tolerances import BRAKE_TOL, TINY_NORM
+from ergocover.core._tolerances import BRAKE_TOL, MEASURED_BRAKE_SLACK, TINY_NORM
 from ergocover.core.domain import Domain
 
 FloatArray = NDArray[np.float64]
@@ -150,6 +150,7 @@ def segment_safe(
     centers: FloatArray,
     keepout: FloatArray,
     obstacle_speeds: FloatArray | None = None,
+    tol: float = BRAKE_TOL,
 ) -> NDArray[np.bool_]:
     """Whether the braking segment from ``start`` with ``velocity`` is clear, ``(N,)``.
 
@@ -173,6 +174,10 @@ def segment_safe(
         Obstacle centres ``(M, n)`` and keep-out radii ``(M,)``.
     obstacle_speeds
         Speed bound of each obstacle ``(M,)``, or ``None`` for static obstacles.
+    tol
+        Room the end of a segment must keep to a wall, and a segment running towards an
+        obstacle to its keep-out ball (negative: the allowance of
+        :func:`braking_path_clear`).
 
     Returns
     -------
@@ -184,8 +189,8 @@ def segment_safe(
     vhat = velocity / np.where(speed > 0, speed, 1.0)[:, None]
     end = start + dist[:, None] * vhat
     upper = domain.upper
-    low_ok = ((vhat >= 0) & (start >= 0)) | (end >= BRAKE_TOL)
-    high_ok = ((vhat <= 0) & (start <= upper)) | (end <= upper - BRAKE_TOL)
+    low_ok = ((vhat >= 0) & (start >= 0)) | (end >= tol)
+    high_ok = ((vhat <= 0) & (start <= upper)) | (end <= upper - tol)
     ok = np.all(low_ok & high_ok, axis=1)
     if centers.shape[0]:
         q = start[:, None, :] - centers[None, :, :]
@@ -194,12 +199,55 @@ def segment_safe(
         closest = q + s[..., None] * vhat[:, None, :]
         d = np.sqrt(np.einsum("nmi,nmi->nm", closest, closest))
         approaching = along < 0
-        need = keepout[None, :] + np.where(approaching, BRAKE_TOL, 0.0)
+        need = keepout[None, :] + np.where(approaching, tol, 0.0)
         if obstacle_speeds is not None:
             horizon = stopping_time(speed, f_max, dt) + dt
             need = need + obstacle_speeds[None, :] * horizon[:, None]
         ok &= np.all(d >= need, axis=1)
     return ok
+
+
+def braking_path_clear(
+    positions: FloatArray,
+    velocities: FloatArray,
+    f_max: float,
+    dt: float,
+    domain: Domain,
+    centers: FloatArray,
+    radii: FloatArray,
+) -> NDArray[np.bool_]:
+    """Whether full braking from a *measured* state stays out of the obstacles and in the box.
+
+    The state ``(x, v)`` moves to ``x + v dt`` whatever the control, and braking from there
+    covers the rest of the segment from ``x`` along ``v_hat`` of length ``D(|v|)`` (module
+    docstring). A state the filter made satisfies the invariant, so this segment is clear of
+    every keep-out ball; a measured state whose segment enters an obstacle itself, or leaves
+    the box, cannot be kept safe by braking: the guard of the second-order controller reports
+    it. The test allows ``MEASURED_BRAKE_SLACK`` of the domain's longest side for rounding.
+
+    Parameters
+    ----------
+    positions, velocities
+        The measured state ``(N, n)``.
+    f_max
+        Maximum acceleration.
+    dt
+        Step.
+    domain
+        The box.
+    centers, radii
+        Centres ``(M, n)`` and radii ``(M,)`` of the obstacles (their bodies, not the
+        keep-out balls; static obstacles only: a moving one's place at rest is unknown).
+
+    Returns
+    -------
+    numpy.ndarray
+        Boolean ``(N,)``: the braking path stays in the box and outside every obstacle.
+    """
+    slack = MEASURED_BRAKE_SLACK * float(np.max(domain.upper))
+    return segment_safe(
+        positions, velocities, f_max, dt, domain, centers, radii - slack, tol=-slack
+    )
 
 
 @dataclass(frozen=True)
