@@ -28,9 +28,9 @@ test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q --slow
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	$(BIN)/ruff format --check src tests benchmarks
-	$(BIN)/mypy src tests
+	$(BIN)/ruff check src tests benchmarks tools
+	$(BIN)/ruff format --check src tests benchmarks tools
+	$(BIN)/mypy src tests benchmarks tools
 	$(BIN)/lint-imports
 
 bench: $(STAMP)

@@ -25,7 +25,7 @@ from benchmarks.naive import NaiveFirstOrder, naive_mu
 Result = dict[str, Any]
 
 # Ten fixed, non-overlapping obstacles in the unit square (case 2).
-TEN_OBSTACLES = [
+TEN_OBSTACLES: list[dict[str, Any]] = [
     {"center": c, "radius": r}
     for c, r in [
         ([0.5, 0.5], 0.10),
@@ -240,7 +240,10 @@ def case2(quick: bool) -> list[Result]:
                 "simulation.record_every": 10,
             }
         )
-        make = lambda d=data: _scenario_problem(d)  # noqa: E731
+
+        def make(d: dict[str, Any] = data) -> Any:
+            return _scenario_problem(d)
+
         kernel = engine_of(make())
         eng, _ = time_engine(make, 3)
         ref_steps = max(3, min(steps, 20000 // n_agents))
