@@ -221,6 +221,14 @@ def test_a_run_reports_its_cornered_steps_once(kernel: str) -> None:
     assert f"steps 1-200: {cornered} agent-step" in str(unproven[0].message)
     assert unproven[0].filename == __file__
     assert isinstance(sim.ctrl, SecondOrderController) and sim.ctrl.warn_unproven
+    # through the one-call API too, the warning points at the user's line
+    from ergocover.sim.engine import simulate
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        simulate(prepare("paper-fig7", [*sets, f"simulation.engine={kernel}"], 1))
+    unproven = [w for w in caught if issubclass(w.category, UnprovenStepWarning)]
+    assert len(unproven) == 1 and unproven[0].filename == __file__
     # a run with nothing cornered says nothing
     quiet = Simulation(prepare("paper-fig7", ["simulation.duration=1"], 1))
     with warnings.catch_warnings():

@@ -17,10 +17,12 @@ read private attributes. :func:`check_controller` runs the contract's checks, as
 from __future__ import annotations
 
 import copy
+import sys
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -339,11 +341,21 @@ def describe_unproven(cornered: int, conflicts: int, unit: str = "agent") -> str
     return "; ".join(parts)
 
 
+def _outside_level() -> int:
+    """The ``stacklevel`` of the first frame outside this package (the user's call)."""
+    package = str(Path(__file__).resolve().parents[1])
+    frame = sys._getframe(1)
+    level = 1
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(package):
+        frame = frame.f_back  # type: ignore[assignment]
+        level += 1
+    return level
+
+
 def warn_unproven(
     stats: ControllerStats,
     before: tuple[int, int],
     when: str,
-    stacklevel: int = 3,
     unit: str = "agent",
 ) -> None:
     """Warn (:class:`~ergocover.core.errors.UnprovenStepWarning`) if the counters grew.
@@ -356,8 +368,6 @@ def warn_unproven(
         :func:`unproven_counts` before it.
     when
         Which step or run, e.g. ``"step 12 (t = 0.06)"``.
-    stacklevel
-        Passed to :func:`warnings.warn`, so the warning points at the caller's ``step``.
     unit
         As in :func:`describe_unproven`.
     """
@@ -368,7 +378,7 @@ def warn_unproven(
             f"{when}: {text}. Safety is not proven there; slow the obstacles down, widen the "
             "bands or margins, or check the measurements",
             UnprovenStepWarning,
-            stacklevel=stacklevel,
+            stacklevel=_outside_level(),  # the user's line, however deep the call
         )
 
 

@@ -472,7 +472,7 @@ class Simulation:
             complete = self._run(progress, stop, checkpoint, checkpoint_every, progress_every)
         stats = getattr(ctrl, "stats", None)
         if before is not None and isinstance(stats, ControllerStats):
-            warn_unproven(stats, before, f"steps {first}-{self.done}", 3, "agent-step")
+            warn_unproven(stats, before, f"steps {first}-{self.done}", "agent-step")
         return complete
 
     def _run(
