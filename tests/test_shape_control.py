@@ -230,3 +230,39 @@ def test_a_ball_shape_blends_like_the_circle() -> None:
         ub = b.step(positions=x)
         assert np.allclose(ua, ub, atol=1e-9)
         x = x + ua * 0.004
+
+
+def test_second_order_guard_tests_braking_into_a_shape() -> None:
+    """A measured state whose full braking runs into a polygon raises, naming it; the same
+    speed away from it, or one that stops short, is accepted; and accepted random states near
+    the polygon stay out of it over the steps that follow."""
+    shapes = ShapeSet((ShapeObstacle(Polygon(U_SHAPE), 0.01, 0.05),), 2)
+    basis = FourierBasis(Domain((1.0, 1.0)), 8)
+    mu = mu_coefficients(masked_by_shapes(Uniform(), shapes), basis, 32)
+
+    def make() -> SecondOrderController:
+        return SecondOrderController(basis, mu, 100.0, 2.5, 30.0, 0.005, shapes=shapes)
+
+    # the left arm's outer face is x = 0.2 (y in [0.2, 0.75]); 0.03 to go at 3 needs 0.0525
+    with pytest.raises(UnsafeStateError, match=r"agent 0 .* into a shape or the map's walls"):
+        make().step(positions=[[0.17, 0.5]], velocities=[[3.0, 0.0]])
+    make().step(positions=[[0.17, 0.5]], velocities=[[-3.0, 0.0]])
+    make().step(positions=[[0.2 - 0.0525 - 0.004, 0.5]], velocities=[[3.0, 0.0]])
+    rng = np.random.default_rng(3)
+    accepted = rejected = 0
+    for _ in range(150):
+        ctrl = make()
+        x = np.array([[rng.uniform(0.12, 0.2), rng.uniform(0.25, 0.7)]])
+        v = rng.normal(size=(1, 2))
+        v *= rng.uniform(0.0, float(ctrl.scaling.v_max)) / np.linalg.norm(v)
+        try:
+            u = ctrl.step(positions=x, velocities=v)
+        except UnsafeStateError:
+            rejected += 1
+            continue
+        accepted += 1
+        for _ in range(40):
+            x, v = x + v * ctrl.dt, v + u * ctrl.dt
+            assert not shapes.contains(x).any()
+            u = ctrl.step(positions=x, velocities=v)
+    assert accepted > 50 and rejected > 5

@@ -63,7 +63,7 @@ from ergocover.control.safety.team import (
     second_order_team_filter,
 )
 from ergocover.control.speed_scaling import SpeedScaling, compute_s_star, scaled_field
-from ergocover.core._tolerances import PAIR_INFLATE
+from ergocover.core._tolerances import MEASURED_BRAKE_SLACK, PAIR_INFLATE
 from ergocover.core.basis import FourierBasis
 from ergocover.core.errors import (
     ConfigurationError,
@@ -625,8 +625,12 @@ class SecondOrderController:
         radii: FloatArray,
         ovel: FloatArray | None,
         skip: NDArray[np.bool_],
+        shapes: ShapeSet | None = None,
+        shape_offsets: FloatArray | None = None,
+        shape_velocities: FloatArray | None = None,
     ) -> None:
-        """Raise for measured agents whose full braking runs into a static obstacle or a wall.
+        """Raise for measured agents whose full braking runs into a static obstacle, a static
+        shape (or map) or a wall.
 
         Such a state breaks the braking invariant
         (:func:`~ergocover.control.safety.braking.braking_path_clear`): the filter can no
@@ -641,6 +645,20 @@ class SecondOrderController:
             centers, radii = centers[static], radii[static]
         domain = self.basis.domain
         clear = braking_path_clear(x, v, self.f_max, self.dt, domain, centers, radii) | skip
+        into_shape = np.zeros(x.shape[0], dtype=bool)
+        static_shapes = shape_velocities is None or not np.any(shape_velocities)
+        if shapes is not None and len(shapes) and static_shapes:
+            # the same path against the shapes' surfaces: the shapes' contact test takes
+            # levels above the surface, so the path must keep d >= slack (their margins are
+            # far larger, so a state the filter made always does)
+            speed = np.sqrt(np.einsum("ni,ni->n", v, v))
+            path = v / np.where(speed > 0, speed, 1.0)[:, None]
+            path = path * braking_distance(speed, self.f_max, self.dt)[:, None]
+            slack = MEASURED_BRAKE_SLACK * float(np.max(domain.upper))
+            levels = np.full((x.shape[0], len(shapes)), slack)
+            reach = shapes.first_contact(x, path, shape_offsets, levels=levels)
+            into_shape = ~skip & (reach < 1.0)
+            clear &= ~into_shape
         if clear.all():
             return
         if self.on_unsafe == "recover":
@@ -651,7 +669,9 @@ class SecondOrderController:
         for j in lost[:4]:  # the error path only: name what each agent runs into
             xj, vj = x[j : j + 1], v[j : j + 1]
             what = "the domain's boundary"
-            if braking_path_clear(xj, vj, self.f_max, self.dt, domain, centers[:0], radii[:0])[0]:
+            if into_shape[j]:
+                what = "a shape or the map's walls"
+            elif braking_path_clear(xj, vj, self.f_max, self.dt, domain, centers[:0], radii[:0])[0]:
                 hits = [
                     str(m)
                     for m in range(centers.shape[0])
@@ -1209,7 +1229,15 @@ class SecondOrderController:
                     "obstacle; check the measurements, or use on_unsafe='recover' to brake them"
                 )
             self._check_braking(
-                x, v, g_centers, g_radii, ovel if self.avoidance else None, too_fast
+                x,
+                v,
+                g_centers,
+                g_radii,
+                ovel if self.avoidance else None,
+                too_fast,
+                shapes,
+                s_off,
+                s_vel,
             )
             if with_parked and parked is not None:
                 # failed agents are static obstacles for the others (tracking and braking)
