@@ -294,6 +294,8 @@ def test_agents_closer_than_their_keepout_are_pushed_apart(kernel: str, on_unsaf
     assert len(warned) == (1 if on_unsafe == "raise" else 0)
     if warned:
         assert "0 and 2 (0 apart)" in str(warned[0].message)
+        assert warned[0].filename == __file__  # the caller's line, not the library's
+    assert unproven[0].filename == __file__
     for _ in range(30):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UnsafeStateWarning)
@@ -454,3 +456,52 @@ def test_an_accepted_measured_state_stays_safe(
         assert np.all((xs >= 0.0) & (xs <= 1.0))
         u = ctrl.step(positions=xs, velocities=vs)
         assert np.linalg.norm(u[0]) <= 100.0 * (1.0 + 1e-12)
+
+
+POCKET = ObstacleSet.from_obstacles(
+    [CircularObstacle((0.6, 0.5), 0.1, 0.02, 0.05), CircularObstacle((0.6, 0.76), 0.1, 0.02, 0.05)],
+    ndim=2,
+)
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_the_way_out_of_a_margin_does_not_run_into_the_next_obstacle(kernel: str) -> None:
+    """Two discs whose bodies are 0.06 apart: an agent at rest in one margin used to leave it
+    at full speed towards the other and, unable to brake, run into it (step 9) or, with the
+    braking test of the measured state, be rejected by its own next step (step 6). The exit
+    now brakes short of the other keep-out ball; every start in the strip stays safe."""
+    mu = masked_mu(Uniform(), BASIS, POCKET, resolution=64)
+    rng = np.random.default_rng(0)
+    starts = [np.array([0.6, 0.656])] + [
+        np.array([rng.uniform(0.57, 0.63), rng.uniform(0.6, 0.66)]) for _ in range(30)
+    ]
+    for x0 in starts:
+        ctrl = SecondOrderController(BASIS, mu, 100.0, 2.5, 30.0, 0.005, POCKET)
+        ctrl.kernel = kernel
+        x, v = x0[None].copy(), np.zeros((1, 2))
+        for _ in range(60):
+            u = ctrl.step(positions=x, velocities=v)  # never raises: the state is its own
+            x, v = x + v * ctrl.dt, v + u * ctrl.dt
+            gaps = np.linalg.norm(x[0] - POCKET.centers, axis=1) - POCKET.radii
+            assert gaps.min() >= 0.0
+
+
+def test_the_braking_error_names_the_static_obstacle_among_moving_ones() -> None:
+    """Moving obstacles are left out of the test, but the message keeps the obstacles' own
+    numbers: here obstacle 1 (static), not 0 (moving)."""
+    obs = ObstacleSet.from_obstacles(
+        [
+            CircularObstacle((0.2, 0.8), 0.05, 0.01, 0.05),
+            CircularObstacle((0.5, 0.5), 0.1, 0.01, 0.05),
+        ],
+        ndim=2,
+    )
+    mu = masked_mu(Uniform(), BASIS, obs, resolution=64)
+    ctrl = SecondOrderController(BASIS, mu, 100.0, 2.5, 30.0, 0.005, obs)
+    with pytest.raises(UnsafeStateError, match=r"into obstacle 1, 0.02 away"):
+        ctrl.step(
+            positions=[[0.38, 0.5]],
+            velocities=[[3.0, 0.0]],
+            obstacle_centers=obs.centers,
+            obstacle_velocities=[[0.3, 0.0], [0.0, 0.0]],
+        )

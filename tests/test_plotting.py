@@ -322,7 +322,7 @@ def test_cli_report_and_figures_of_an_interrupted_run(tmp_path: Path) -> None:
     assert proc.returncode == 1, stderr
     done = json.loads((out / "summary.json").read_text())["steps_completed"]
     # phi at the last completed step (dt = 0.001), not at the planned T = 200
-    assert f"paper-fig3 PARTIAL ({done} of 200000 steps): phi(t={done * 0.001:g})=" in stdout
+    assert f"paper-fig3 PARTIAL ({done} of 200000 steps): phi(t={done * 0.001:.10g})=" in stdout
     assert (out / "snapshots.png").exists()
     back = load_result(out)
     assert "PARTIAL RUN" in plot_snapshots(back, pyplot=False).title.get_text()

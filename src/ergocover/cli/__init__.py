@@ -310,8 +310,15 @@ def run(
         _guard(lambda: sim.save(folder))
     notice = _CompileNotice(sim, not quiet and getattr(problem.controller, "kernel", "") == "numba")
     try:
-        with warnings.catch_warnings(record=True) as during:
+        during: dict[str, None] = {}  # each distinct message once, not every repeat
+
+        def keep(message: Any, category: type[Warning], *_: Any, **__: Any) -> None:
+            if not issubclass(category, UnprovenStepWarning):  # said below, with clearances
+                during.setdefault(str(message), None)
+
+        with warnings.catch_warnings():
             warnings.simplefilter("always")
+            warnings.showwarning = keep
             complete = _guard(  # e.g. the disk fills up under the streamed records
                 lambda: sim.run(
                     progress=progress,
@@ -323,10 +330,7 @@ def run(
     finally:
         notice.cancel()
     progress.close()
-    # the run's UnprovenStepWarning is in the summary lines below, with the clearances
-    for text in dict.fromkeys(
-        str(w.message) for w in during if not issubclass(w.category, UnprovenStepWarning)
-    ):
+    for text in during:
         typer.echo(f"warning: {text}", err=True)
     _signals.defer()  # the result files are written whole, then the signal acts
     from ergocover.sim.coverage import with_coverage  # the share seen by the sensors
@@ -388,7 +392,7 @@ def run(
             else f"  closest agents={closest:.4f}"
         )
         # a partial run's phi is at the last completed step, not at the planned T
-        at = "T" if s.complete else f"t={s.steps_completed * problem.config.dt:g}"
+        at = "T" if s.complete else f"t={s.steps_completed * problem.config.dt:.10g}"
         typer.echo(
             f"{name}{partial}: phi({at})={s['phi_final']:.3e}  min clearance="
             f"{'n/a' if clear is None else f'{clear:.4f}'}  inside obstacles="

@@ -17,19 +17,17 @@ read private attributes. :func:`check_controller` runs the contract's checks, as
 from __future__ import annotations
 
 import copy
-import sys
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
-from pathlib import Path
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ergocover.core.basis import FourierBasis
-from ergocover.core.errors import ErgocoverError, UnprovenStepWarning
+from ergocover.core.errors import ErgocoverError, UnprovenStepWarning, user_stacklevel
 from ergocover.core.metric import ErgodicMetric
 
 FloatArray = NDArray[np.float64]
@@ -341,22 +339,12 @@ def describe_unproven(cornered: int, conflicts: int, unit: str = "agent") -> str
     return "; ".join(parts)
 
 
-def _outside_level() -> int:
-    """The ``stacklevel`` of the first frame outside this package (the user's call)."""
-    package = str(Path(__file__).resolve().parents[1])
-    frame = sys._getframe(1)
-    level = 1
-    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(package):
-        frame = frame.f_back  # type: ignore[assignment]
-        level += 1
-    return level
-
-
 def warn_unproven(
     stats: ControllerStats,
     before: tuple[int, int],
     when: str,
     unit: str = "agent",
+    advice: str = "slow the obstacles down, widen the bands or margins, or check the measurements",
 ) -> None:
     """Warn (:class:`~ergocover.core.errors.UnprovenStepWarning`) if the counters grew.
 
@@ -370,15 +358,16 @@ def warn_unproven(
         Which step or run, e.g. ``"step 12 (t = 0.06)"``.
     unit
         As in :func:`describe_unproven`.
+    advice
+        What to do, after the description.
     """
     cornered, conflicts = unproven_counts(stats)
     text = describe_unproven(cornered - before[0], conflicts - before[1], unit)
     if text:
         warnings.warn(
-            f"{when}: {text}. Safety is not proven there; slow the obstacles down, widen the "
-            "bands or margins, or check the measurements",
+            f"{when}: {text}. Safety is not proven there; {advice}",
             UnprovenStepWarning,
-            stacklevel=_outside_level(),  # the user's line, however deep the call
+            stacklevel=user_stacklevel(),  # the user's line, however deep the call
         )
 
 

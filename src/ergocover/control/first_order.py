@@ -68,6 +68,7 @@ from ergocover.core.errors import (
     NonFiniteStateError,
     UnsafeStateError,
     UnsafeStateWarning,
+    user_stacklevel,
 )
 from ergocover.core.metric import ErgodicMetric
 from ergocover.geometry.bumps import bump_table
@@ -584,7 +585,7 @@ class FirstOrderController:
                 f"{keep:g} (agent_radius + agent_margin): they are pushed apart at full speed "
                 "(counted in stats.recoveries); check the measurements",
                 UnsafeStateWarning,
-                stacklevel=3,
+                stacklevel=user_stacklevel(),
             )
         agents = np.unique(np.concatenate([a, b[b < x.shape[0]]]))
         self.stats.recoveries += int(agents.size)

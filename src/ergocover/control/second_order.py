@@ -70,6 +70,7 @@ from ergocover.core.errors import (
     NonFiniteStateError,
     UnsafeStateError,
     UnsafeStateWarning,
+    user_stacklevel,
 )
 from ergocover.core.metric import ErgodicMetric
 from ergocover.geometry.obstacles import ObstacleSet
@@ -613,7 +614,7 @@ class SecondOrderController:
                 f"{keep:g} (agent_keepout): the pair filter lets them part but not come closer "
                 "(counted in stats.recoveries); check the measurements",
                 UnsafeStateWarning,
-                stacklevel=3,
+                stacklevel=user_stacklevel(),
             )
         self.stats.recoveries += int(np.unique(np.concatenate([a, b[b < x.shape[0]]])).size)
 
@@ -640,9 +641,10 @@ class SecondOrderController:
         balls and its escape fan: where one will be is not known. ``skip``: agents already
         braked for their speed.
         """
+        index = np.arange(centers.shape[0])  # the obstacles' own numbers, for the message
         if ovel is not None and centers.shape[0]:
             static = self._obstacle_speeds(ovel)[: centers.shape[0]] == 0.0
-            centers, radii = centers[static], radii[static]
+            centers, radii, index = centers[static], radii[static], index[static]
         domain = self.basis.domain
         clear = braking_path_clear(x, v, self.f_max, self.dt, domain, centers, radii) | skip
         into_shape = np.zeros(x.shape[0], dtype=bool)
@@ -668,21 +670,30 @@ class SecondOrderController:
         where = []
         for j in lost[:4]:  # the error path only: name what each agent runs into
             xj, vj = x[j : j + 1], v[j : j + 1]
-            what = "the domain's boundary"
-            if into_shape[j]:
+            # the wall ahead (along the velocity), for the boundary case
+            ahead = np.where(vj[0] > 0, domain.upper - xj[0], np.where(vj[0] < 0, xj[0], np.inf))
+            what, gap = "the domain's boundary", float(ahead.min())
+            if into_shape[j] and shapes is not None:
                 what = "a shape or the map's walls"
+                gap = float(shapes.distance_normal(xj, shape_offsets)[0].min())
             elif braking_path_clear(xj, vj, self.f_max, self.dt, domain, centers[:0], radii[:0])[0]:
-                hits = [
-                    str(m)
+                hit = [
+                    m
                     for m in range(centers.shape[0])
                     if not braking_path_clear(
                         xj, vj, self.f_max, self.dt, domain, centers[m : m + 1], radii[m : m + 1]
                     )[0]
                 ]
-                what = ("obstacles " if len(hits) > 1 else "obstacle ") + ", ".join(hits)
+                what = ("obstacles " if len(hit) > 1 else "obstacle ") + ", ".join(
+                    str(index[m]) for m in hit
+                )
+                gap = float(min(np.linalg.norm(xj[0] - centers[m]) - radii[m] for m in hit))
             speed = float(np.linalg.norm(v[j]))
             stop = float(braking_distance(speed, self.f_max, self.dt))
-            where.append(f"agent {j} (speed {speed:.4g}, stopping distance {stop:.4g}) into {what}")
+            where.append(
+                f"agent {j} (speed {speed:.4g}, stopping distance {stop:.4g}) into {what}, "
+                f"{gap:.4g} away"
+            )
         more = f" and {lost.size - 4} more" if lost.size > 4 else ""
         raise UnsafeStateError(
             "unsafe measured state: braking at f_max = "
@@ -869,6 +880,7 @@ class SecondOrderController:
         v: FloatArray,
         directions: FloatArray,
         outside: NDArray[np.bool_] | None = None,
+        static: tuple[FloatArray, FloatArray, FloatArray] | None = None,
     ) -> FloatArray:
         """The force that takes ``v`` towards ``v_max`` along ``directions``, within both bounds.
 
@@ -880,6 +892,13 @@ class SecondOrderController:
         into it: an agent whose braking segment would then leave the box drops the parts of
         the direction towards the walls, and brakes if that is not enough either. An agent
         measured outside the box (``outside``, recovered) heads back in along its direction.
+
+        ``static`` (centres, radii and keep-out radii of the static circles): the way out of
+        one margin must not run into another obstacle (two discs 0.06 apart: at full speed out
+        of one, an agent could not brake before the other). An exit whose braking segment
+        reaches another keep-out ball (or an obstacle whose ball the agent is in) becomes the
+        half-way blend with braking, or braking, which the guard's test of the measured state
+        has shown clear of every obstacle.
         """
         cap = float(self.scaling.v_max)
         bound = self.f_max * (1.0 - 1e-12)
@@ -915,6 +934,22 @@ class SecondOrderController:
                 start[bad], v[bad] + u_bad * dt, self.f_max, dt, domain, none, np.zeros(0)
             )
             u[bad] = np.where(still[:, None], brake, u_bad)
+        if static is not None and static[0].shape[0] and x.shape[0]:
+            centers, radii, keepout = static
+            diff = x[:, None, :] - centers[None, :, :]
+            inside = np.sqrt(np.einsum("nmi,nmi->nm", diff, diff)) < keepout[None, :]
+            # the balls the agent is in: their bodies; the others: their keep-out balls
+            need = np.where(inside, radii[None, :], keepout[None, :])
+            clear = segment_safe(start, v + u * dt, self.f_max, dt, domain, centers, need)
+            if outside is not None:
+                clear |= outside
+            if not clear.all():
+                bad = ~clear
+                v_brake = brake_velocity(v[bad], self.f_max, dt)
+                v_mid = 0.5 * (v[bad] + u[bad] * dt + v_brake)
+                mid_ok = segment_safe(start[bad], v_mid, self.f_max, dt, domain, centers, need[bad])
+                chosen = np.where(mid_ok[:, None], v_mid, v_brake)
+                u[bad] = clip_to_bound((chosen - v[bad]) / dt, bound)
         return u
 
     def _step_compiled(
@@ -1337,11 +1372,17 @@ class SecondOrderController:
                 self.stats.recoveries += int(shape_guard.recovered.sum())
             if guard is not None:
                 # out of a margin (or recovered) along the outward normal
-                u[guard.steer] = self._steer_force(
-                    x[guard.steer],
-                    v[guard.steer],
-                    guard.directions[guard.steer],
-                    guard.outside[guard.steer],
+                st = guard.steer
+                fixed = None
+                if self.avoidance and len(obs):
+                    rest = (
+                        np.ones(len(obs), dtype=bool)
+                        if ovel is None
+                        else self._obstacle_speeds(ovel)[: len(obs)] == 0.0
+                    )
+                    fixed = (centers[rest], obs.radii[rest], obs.keepout[rest])
+                u[st] = self._steer_force(
+                    x[st], v[st], guard.directions[st], guard.outside[st], fixed
                 )
                 self.stats.margin_exits += int(guard.in_margin.sum())
                 self.stats.recoveries += int(guard.recovered.sum())

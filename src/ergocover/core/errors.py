@@ -7,6 +7,9 @@ traceback.
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 
 class ErgocoverError(Exception):
     """Base class for all errors caused by user input or configuration."""
@@ -59,3 +62,24 @@ class NonFiniteStateError(UnsafeStateError, ValueError):
 
     Also a ``ValueError``, which is what earlier versions raised.
     """
+
+
+def user_stacklevel() -> int:
+    """The ``stacklevel`` for :func:`warnings.warn` of the first frame outside this package.
+
+    A warning raised deep inside (a controller's ``step`` through its helpers, or the engine
+    through :func:`ergocover.run`) then points at the user's line, however deep the call.
+
+    Returns
+    -------
+    int
+        The level, counted from the caller of this function's caller (``warnings.warn``'s
+        ``stacklevel=1`` is the function that calls it).
+    """
+    package = str(Path(__file__).resolve().parents[1])
+    frame = sys._getframe(1)  # the function about to warn: stacklevel 1
+    level = 1
+    while frame is not None and str(Path(frame.f_code.co_filename).resolve()).startswith(package):
+        frame = frame.f_back  # type: ignore[assignment]
+        level += 1
+    return level

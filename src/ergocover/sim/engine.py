@@ -472,7 +472,14 @@ class Simulation:
             complete = self._run(progress, stop, checkpoint, checkpoint_every, progress_every)
         stats = getattr(ctrl, "stats", None)
         if before is not None and isinstance(stats, ControllerStats):
-            warn_unproven(stats, before, f"steps {first}-{self.done}", "agent-step")
+            warn_unproven(
+                stats,
+                before,
+                f"steps {first}-{self.done}",
+                "agent-step",
+                "slow the obstacles down or widen the bands or margins (summary.json has the "
+                "counts; see 'Moving obstacles' in docs/method.md)",
+            )
         return complete
 
     def _run(

@@ -171,7 +171,7 @@ def segment_safe(
     domain
         The box the segment must stay in.
     centers, keepout
-        Obstacle centres ``(M, n)`` and keep-out radii ``(M,)``.
+        Obstacle centres ``(M, n)`` and keep-out radii ``(M,)`` (or ``(N, M)``, per agent).
     obstacle_speeds
         Speed bound of each obstacle ``(M,)``, or ``None`` for static obstacles.
     tol
@@ -199,7 +199,10 @@ def segment_safe(
         closest = q + s[..., None] * vhat[:, None, :]
         d = np.sqrt(np.einsum("nmi,nmi->nm", closest, closest))
         approaching = along < 0
-        need = keepout[None, :] + np.where(approaching, tol, 0.0)
+        # one radius per obstacle, or (N, M): one per agent and obstacle
+        need = (keepout if keepout.ndim == 2 else keepout[None, :]) + np.where(
+            approaching, tol, 0.0
+        )
         if obstacle_speeds is not None:
             horizon = stopping_time(speed, f_max, dt) + dt
             need = need + obstacle_speeds[None, :] * horizon[:, None]
