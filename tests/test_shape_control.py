@@ -266,3 +266,27 @@ def test_second_order_guard_tests_braking_into_a_shape() -> None:
             assert not shapes.contains(x).any()
             u = ctrl.step(positions=x, velocities=v)
     assert accepted > 50 and rejected > 5
+
+
+def test_a_margin_exit_between_a_disc_and_a_box_does_not_run_into_either() -> None:
+    """A disc and a box 0.06 apart (margins 0.02): an agent at rest in either margin used to
+    leave it at full speed and run into the other (step 9). Exits are now checked against
+    the circles and the shapes; every start in the strip stays clear and is never rejected
+    by a later step."""
+    shapes = ShapeSet(
+        (ShapeObstacle(Box(np.array([0.5, 0.76]), np.array([0.3, 0.2])), 0.02, 0.05),), 2
+    )
+    obstacles = ObstacleSet.from_obstacles([CircularObstacle((0.5, 0.5), 0.1, 0.02, 0.05)], 2)
+    basis = FourierBasis(Domain((1.0, 1.0)), 8)
+    mu = mu_coefficients(masked_by_shapes(Uniform(), shapes), basis, 32)
+    rng = np.random.default_rng(1)
+    starts = [np.array([0.4897, 0.6564]), np.array([0.49, 0.6036])]
+    starts += [np.array([rng.uniform(0.45, 0.55), rng.uniform(0.6, 0.66)]) for _ in range(20)]
+    for x0 in starts:
+        ctrl = SecondOrderController(basis, mu, 100.0, 2.5, 30.0, 0.005, obstacles, shapes=shapes)
+        x, v = x0[None].copy(), np.zeros((1, 2))
+        for _ in range(60):
+            u = ctrl.step(positions=x, velocities=v)
+            x, v = x + v * ctrl.dt, v + u * ctrl.dt
+            assert np.linalg.norm(x[0] - [0.5, 0.5]) >= 0.1
+            assert not shapes.contains(x).any()

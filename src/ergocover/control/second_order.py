@@ -674,8 +674,8 @@ class SecondOrderController:
             ahead = np.where(vj[0] > 0, domain.upper - xj[0], np.where(vj[0] < 0, xj[0], np.inf))
             what, gap = "the domain's boundary", float(ahead.min())
             if into_shape[j] and shapes is not None:
-                what = "a shape or the map's walls"
                 gap = float(shapes.distance_normal(xj, shape_offsets)[0].min())
+                what = f"a shape or the map's walls (the nearest surface is {gap:.4g} away)"
             elif braking_path_clear(xj, vj, self.f_max, self.dt, domain, centers[:0], radii[:0])[0]:
                 hit = [
                     m
@@ -690,9 +690,9 @@ class SecondOrderController:
                 gap = float(min(np.linalg.norm(xj[0] - centers[m]) - radii[m] for m in hit))
             speed = float(np.linalg.norm(v[j]))
             stop = float(braking_distance(speed, self.f_max, self.dt))
+            away = "" if into_shape[j] else f", {gap:.4g} away"
             where.append(
-                f"agent {j} (speed {speed:.4g}, stopping distance {stop:.4g}) into {what}, "
-                f"{gap:.4g} away"
+                f"agent {j} (speed {speed:.4g}, stopping distance {stop:.4g}) into {what}{away}"
             )
         more = f" and {lost.size - 4} more" if lost.size > 4 else ""
         raise UnsafeStateError(
@@ -881,6 +881,7 @@ class SecondOrderController:
         directions: FloatArray,
         outside: NDArray[np.bool_] | None = None,
         static: tuple[FloatArray, FloatArray, FloatArray] | None = None,
+        static_shapes: tuple[ShapeSet, FloatArray | None] | None = None,
     ) -> FloatArray:
         """The force that takes ``v`` towards ``v_max`` along ``directions``, within both bounds.
 
@@ -893,12 +894,13 @@ class SecondOrderController:
         the direction towards the walls, and brakes if that is not enough either. An agent
         measured outside the box (``outside``, recovered) heads back in along its direction.
 
-        ``static`` (centres, radii and keep-out radii of the static circles): the way out of
-        one margin must not run into another obstacle (two discs 0.06 apart: at full speed out
-        of one, an agent could not brake before the other). An exit whose braking segment
-        reaches another keep-out ball (or an obstacle whose ball the agent is in) becomes the
-        half-way blend with braking, or braking, which the guard's test of the measured state
-        has shown clear of every obstacle.
+        ``static`` (centres, radii and keep-out radii of the static circles) and
+        ``static_shapes`` (static shapes and their offsets): the way out of one margin must not
+        run into another obstacle (two discs, or a disc and a box, 0.06 apart: at full speed
+        out of one, an agent could not brake before the other). An exit whose braking segment
+        reaches another keep-out surface (or the body of an obstacle whose margin the agent is
+        in) becomes the half-way blend with braking, or braking, which the guard's test of the
+        measured state has shown clear of every obstacle.
         """
         cap = float(self.scaling.v_max)
         bound = self.f_max * (1.0 - 1e-12)
@@ -934,21 +936,47 @@ class SecondOrderController:
                 start[bad], v[bad] + u_bad * dt, self.f_max, dt, domain, none, np.zeros(0)
             )
             u[bad] = np.where(still[:, None], brake, u_bad)
-        if static is not None and static[0].shape[0] and x.shape[0]:
-            centers, radii, keepout = static
-            diff = x[:, None, :] - centers[None, :, :]
-            inside = np.sqrt(np.einsum("nmi,nmi->nm", diff, diff)) < keepout[None, :]
-            # the balls the agent is in: their bodies; the others: their keep-out balls
-            need = np.where(inside, radii[None, :], keepout[None, :])
-            clear = segment_safe(start, v + u * dt, self.f_max, dt, domain, centers, need)
+        fixed_shapes = static_shapes is not None and len(static_shapes[0]) > 0
+        if ((static is not None and static[0].shape[0]) or fixed_shapes) and x.shape[0]:
+            need, levels = None, None
+            if static is not None and static[0].shape[0]:
+                centers, radii, keepout = static
+                diff = x[:, None, :] - centers[None, :, :]
+                inside = np.sqrt(np.einsum("nmi,nmi->nm", diff, diff)) < keepout[None, :]
+                # the balls the agent is in: their bodies; the others: their keep-out balls
+                need = np.where(inside, radii[None, :], keepout[None, :])
+            if static_shapes is not None and fixed_shapes:
+                shapes, offsets = static_shapes
+                reach = shapes.margins + shapes.bands
+                ds, _ = shapes.distance_normal(x, offsets, within=reach)
+                # the same for the shapes: the surface of those whose margin it is in
+                floor = MEASURED_BRAKE_SLACK * float(np.max(domain.upper))
+                levels = np.where(ds < shapes.margins[None], floor, shapes.margins[None])
+
+            def exits_clear(rows: NDArray[np.bool_], vel: FloatArray) -> NDArray[np.bool_]:
+                """Whether the exits ``vel`` of the agents ``rows`` keep clear of the others."""
+                ok = np.ones(vel.shape[0], dtype=bool)
+                if need is not None:
+                    ok &= segment_safe(
+                        start[rows], vel, self.f_max, dt, domain, centers, need[rows]
+                    )
+                if levels is not None:
+                    speed = np.sqrt(np.einsum("ni,ni->n", vel, vel))
+                    path = vel / np.where(speed > 0, speed, 1.0)[:, None]
+                    path = path * braking_distance(speed, self.f_max, dt)[:, None]
+                    reach_to = shapes.first_contact(start[rows], path, offsets, levels=levels[rows])
+                    ok &= reach_to >= 1.0
+                return ok
+
+            every = np.ones(x.shape[0], dtype=bool)
+            clear = exits_clear(every, v + u * dt)
             if outside is not None:
                 clear |= outside
             if not clear.all():
                 bad = ~clear
                 v_brake = brake_velocity(v[bad], self.f_max, dt)
                 v_mid = 0.5 * (v[bad] + u[bad] * dt + v_brake)
-                mid_ok = segment_safe(start[bad], v_mid, self.f_max, dt, domain, centers, need[bad])
-                chosen = np.where(mid_ok[:, None], v_mid, v_brake)
+                chosen = np.where(exits_clear(bad, v_mid)[:, None], v_mid, v_brake)
                 u[bad] = clip_to_bound((chosen - v[bad]) / dt, bound)
         return u
 
@@ -1365,24 +1393,30 @@ class SecondOrderController:
                 u = self._shape_braking(
                     x, v, u, u_law, shapes, s_off, s_vel, keep_centers, obs.keepout, ovel
                 )
+            # exits are checked against the static circles and shapes (moving ones: the filter)
+            fixed = None
+            if self.avoidance and len(obs):
+                rest = (
+                    np.ones(len(obs), dtype=bool)
+                    if ovel is None
+                    else self._obstacle_speeds(ovel)[: len(obs)] == 0.0
+                )
+                fixed = (centers[rest], obs.radii[rest], obs.keepout[rest])
+            fixed_shapes = None
+            if shapes is not None and (s_vel is None or not np.any(s_vel)):
+                fixed_shapes = (shapes, s_off)
             if shape_guard is not None:
                 st = shape_guard.steer
-                u[st] = self._steer_force(x[st], v[st], shape_guard.directions[st])
+                u[st] = self._steer_force(
+                    x[st], v[st], shape_guard.directions[st], None, fixed, fixed_shapes
+                )
                 self.stats.margin_exits += int(shape_guard.in_margin.sum())
                 self.stats.recoveries += int(shape_guard.recovered.sum())
             if guard is not None:
                 # out of a margin (or recovered) along the outward normal
                 st = guard.steer
-                fixed = None
-                if self.avoidance and len(obs):
-                    rest = (
-                        np.ones(len(obs), dtype=bool)
-                        if ovel is None
-                        else self._obstacle_speeds(ovel)[: len(obs)] == 0.0
-                    )
-                    fixed = (centers[rest], obs.radii[rest], obs.keepout[rest])
                 u[st] = self._steer_force(
-                    x[st], v[st], guard.directions[st], guard.outside[st], fixed
+                    x[st], v[st], guard.directions[st], guard.outside[st], fixed, fixed_shapes
                 )
                 self.stats.margin_exits += int(guard.in_margin.sum())
                 self.stats.recoveries += int(guard.recovered.sum())
