@@ -18,7 +18,9 @@ CLI = [sys.executable, "-m", "ergocover"]
 SHORT = ["--set", "simulation.duration=0.3"]
 ARGS = [
     "--set",
-    "simulation.duration=20",
+    # 200,000 steps, a few seconds compiled: still running when the signal comes (20,000 took
+    # 0.24 s, and a CI run once finished inside the 0.3 s the test waits before signalling)
+    "simulation.duration=200",
     "--set",
     "simulation.record_every=10",
     "--set",
@@ -59,7 +61,7 @@ def test_signal_stops_cleanly_and_resume_is_exact(tmp_path: Path, sig: signal.Si
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] is False
     done = summary["steps_completed"]
-    assert 0 < done < 20000
+    assert 0 < done < 200000
     with np.load(out / "result.npz") as d:
         assert d["positions"].shape[0] == d["t"].shape[0]
         assert d["t"][-1] == pytest.approx(done * 0.001)

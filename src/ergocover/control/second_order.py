@@ -185,8 +185,9 @@ class SecondOrderController:
         Influence band around a parked (failed) agent, which the others track around.
     on_unsafe
         ``"raise"`` (default): a measured agent inside an obstacle, outside the domain,
-        faster than ``v_max``, or whose full braking would run into a static obstacle or a
-        wall raises :class:`~ergocover.core.errors.UnsafeStateError`;
+        faster than ``v_max``, or whose full braking would run into a static obstacle (a
+        circle, a shape or a map wall) or leave the domain raises
+        :class:`~ergocover.core.errors.UnsafeStateError`;
         ``"recover"``: it is pushed out at full force (or brakes) and counted in
         ``stats.recoveries``. Agents inside a keep-out margin are always pushed out along the
         outward normal (``stats.margin_exits``); see :mod:`~ergocover.control.safety.guard`.
