@@ -9,10 +9,11 @@ controller calls :func:`check_state` before its law:
   normal at the bound (speed or force) and counted in ``stats.margin_exits``;
 * inside an obstacle, outside the domain, or (second order) faster than the speed it can brake
   from, or moving so that full braking would carry it into a static obstacle (circle, shape
-  or map wall) or out of the domain (:func:`~ergocover.control.safety.braking.braking_path_clear`, the braking invariant
-  of the measured state): :class:`~ergocover.core.errors.UnsafeStateError` names the agents and
-  what is wrong, or, with ``on_unsafe="recover"``, the agent is pushed out the same way (or
-  left to the braking filter) and counted in ``stats.recoveries``;
+  or map wall) or out of the domain (the braking invariant of the measured state,
+  :func:`~ergocover.control.safety.braking.braking_path_clear`):
+  :class:`~ergocover.core.errors.UnsafeStateError` names the agents and what is wrong, or,
+  with ``on_unsafe="recover"``, the agent is pushed out the same way (or left to the braking
+  filter) and counted in ``stats.recoveries``;
 * a non-finite obstacle centre always raises: no control is safe against an unknown obstacle.
 """
 
