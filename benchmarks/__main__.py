@@ -95,7 +95,14 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="only regenerate the performance table of README.md from --out (runs nothing)",
     )
-    ap.add_argument("--out", type=Path, default=HERE / "results.json", help="results file")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="results file (default benchmarks/results.json for a full run; a run of some "
+        "cases, or --quick, writes benchmarks/results-partial.json, so that it never replaces "
+        "the full results the README's table is made from)",
+    )
     ap.add_argument(
         "--compare", type=Path, default=None, help="an earlier results.json shown as 'before'"
     )
@@ -107,9 +114,21 @@ def main(argv: list[str] | None = None) -> int:
         "on a shared 2-core machine multi-threaded BLAS makes the mid-size products erratic",
     )
     args = ap.parse_args(argv)
+    full = not args.case and not args.quick
+    if args.out is None:
+        args.out = HERE / ("results.json" if full or args.readme else "results-partial.json")
     if args.readme:
         readme = HERE.parent / "README.md"
-        changed = update_readme(readme, json.loads(args.out.read_text()))
+        results = json.loads(args.out.read_text())
+        meta = results.get("meta", {})
+        if meta.get("quick") or len(meta.get("cases_run", [])) < len(CASES) + 1:
+            print(
+                f"{args.out} holds a partial or --quick run (cases {meta.get('cases_run')}); "
+                "the README's table is made from a full run: python -m benchmarks",
+                file=sys.stderr,
+            )
+            return 2
+        changed = update_readme(readme, results)
         print(f"{readme}: {'table regenerated' if changed else 'table already up to date'}")
         return 0
     if args.blas_threads is not None and os.environ.get("OPENBLAS_NUM_THREADS") != str(

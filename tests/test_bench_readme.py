@@ -40,3 +40,18 @@ def test_update_replaces_only_the_marked_table(tmp_path: Path) -> None:
     readme.write_text("no markers\n")
     with pytest.raises(ValueError, match="markers"):
         update_readme(readme, RESULTS)
+
+
+def test_the_readme_table_is_never_made_from_a_partial_run(tmp_path: Path) -> None:
+    """`--case 1` or `--quick` write results-partial.json, and `--readme` refuses a partial
+    results file: the table would lose every case that was not run."""
+    import json
+
+    from benchmarks.__main__ import main
+
+    partial = tmp_path / "partial.json"
+    partial.write_text(json.dumps({"meta": {"quick": True, "cases_run": ["1"]}, "cases": []}))
+    readme = Path(__file__).resolve().parents[1] / "README.md"
+    before = readme.read_text()
+    assert main(["--readme", "--out", str(partial)]) == 2
+    assert readme.read_text() == before

@@ -537,3 +537,35 @@ def test_a_first_step_that_compiles_is_announced(capsys: pytest.CaptureFixture[s
     _CompileNotice(waiting, False, after=0.01)  # quiet, or the numpy engine
     time.sleep(0.3)
     assert capsys.readouterr().err == ""
+
+
+def test_run_says_its_engine_and_takes_record_every(tmp_path: Path) -> None:
+    """The report line names the engine that ran ('auto' resolved); --record-every N|auto sets
+    simulation.record_every, is refused with --resume, and a bad value is one clear error."""
+    import importlib.util
+
+    def cli(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "ergocover", *args],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=600,
+            check=False,
+        )
+
+    short = ["--set", "simulation.duration=0.2", "--no-plots"]
+    r = cli("run", "paper-fig3", "--out", "a", "--record-every", "10", *short)
+    assert r.returncode == 0, r.stderr
+    engine = "numba" if importlib.util.find_spec("numba") else "numpy"
+    assert f"engine={engine}  -> a" in r.stdout
+    s = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert s["steps_completed"] == 200
+    assert "record_every: 10" in (tmp_path / "a" / "scenario.yaml").read_text()
+    r = cli("run", "paper-fig3", "--out", "b", "--set", "simulation.engine=numpy", *short)
+    assert "engine=numpy  -> b" in r.stdout
+    r = cli("run", "--resume", "a", "--record-every", "5")
+    assert r.returncode == 2 and "--record-every cannot be combined with --resume" in r.stderr
+    r = cli("run", "paper-fig3", "--out", "c", "--record-every", "fast", *short)
+    assert r.returncode == 2 and "simulation.record_every" in r.stderr
+    assert "Traceback" not in r.stderr

@@ -183,6 +183,14 @@ def run(
             "--set obstacles.0.radius=0.2 (values are YAML). Repeatable.",
         ),
     ] = None,
+    record_every: Annotated[
+        str | None,
+        typer.Option(
+            "--record-every",
+            help="Record every N-th step, or 'auto' (at most about 10^5 records, the default "
+            "of the built-ins' long runs); sets simulation.record_every.",
+        ),
+    ] = None,
     quiet: Annotated[
         bool, typer.Option("--quiet", "-q", help="No progress bar, no report.")
     ] = False,
@@ -226,6 +234,8 @@ def run(
         ``--seed``: sets ``simulation.seed``.
     set_
         ``--set FIELD=VALUE`` overrides (repeatable; values are YAML).
+    record_every
+        ``--record-every N|auto``: sets ``simulation.record_every``.
     quiet
         ``--quiet``/``-q``: no progress bar and no report line.
     force
@@ -259,6 +269,7 @@ def run(
             for flag, value in (
                 ("SCENARIO", scenario),
                 ("--set", set_),
+                ("--record-every", record_every),
                 ("--seed", seed),
                 ("--out", out),
             )
@@ -276,7 +287,10 @@ def run(
             warnings.simplefilter("always")
             problem, sim = _resume(folder)
     else:
-        problem = _guard(lambda: prepare(scenario or "paper-fig3", set_ or [], seed))
+        overrides = list(set_ or [])
+        if record_every is not None:
+            overrides.append(f"simulation.record_every={record_every}")
+        problem = _guard(lambda: prepare(scenario or "paper-fig3", overrides, seed))
         _check_memory(problem)
         folder = out if out is not None else Path("out") / Path(problem.scenario.name).stem
         _check_disk(problem, folder)
@@ -382,6 +396,8 @@ def run(
     if info is not None and not quiet:
         typer.echo(info.line())
     s = result.summary
+    # the engine that ran ("auto" resolved): the controller's kernel
+    ran_on = getattr(problem.controller, "kernel", None) or "numpy"  # the peers are numpy
     if not quiet:
         clear = s["min_clearance"]
         partial = "" if s.complete else f" PARTIAL ({s.steps_completed} of {s.steps_planned} steps)"
@@ -397,7 +413,7 @@ def run(
             f"{name}{partial}: phi({at})={s['phi_final']:.3e}  min clearance="
             f"{'n/a' if clear is None else f'{clear:.4f}'}  inside obstacles="
             f"{s['samples_inside_obstacles']}{agents}  filter={s['safety_filter_acted']}  "
-            f"wall={s['wall_time_s']:.2f}s  -> {folder}"
+            f"wall={s['wall_time_s']:.2f}s  engine={ran_on}  -> {folder}"
         )
         inside = s["samples_inside_obstacles"]
         if inside:
