@@ -371,6 +371,33 @@ def warn_unproven(
         )
 
 
+def reported_step(
+    ctrl: Any, step: Any, observation: Observation | None, fields: dict[str, Any]
+) -> FloatArray:
+    """``step(observation, **fields)``, then :func:`warn_unproven` for it if the controller's
+    ``warn_unproven`` is set: the one place the controllers' public ``step`` reports from.
+
+    Parameters
+    ----------
+    ctrl
+        The controller (its ``stats``, ``metric`` and ``warn_unproven``).
+    step
+        Its unreported step.
+    observation, fields
+        Passed on.
+
+    Returns
+    -------
+    FloatArray
+        The controls.
+    """
+    before = unproven_counts(ctrl.stats)
+    u: FloatArray = step(observation, **fields)
+    if ctrl.warn_unproven:
+        warn_unproven(ctrl.stats, before, f"step {ctrl.stats.steps} (t = {ctrl.metric.time:.6g})")
+    return u
+
+
 @contextmanager
 def unproven_quiet(ctrl: Any) -> Iterator[None]:
     """Turn off a controller's per-step :class:`~ergocover.core.errors.UnprovenStepWarning`

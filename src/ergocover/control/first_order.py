@@ -35,8 +35,7 @@ from ergocover.control.contract import (
     check_observation,
     load_metric_state,
     metric_state,
-    unproven_counts,
-    warn_unproven,
+    reported_step,
 )
 from ergocover.control.safety.guard import ON_UNSAFE, GuardResult, check_state
 from ergocover.control.safety.shapes import (
@@ -431,12 +430,7 @@ class FirstOrderController:
         numpy.ndarray
             Velocities ``(N, n)`` with ``|u_j| <= u_max``, to apply for ``dt``.
         """
-        before = unproven_counts(self.stats)
-        u = self._step(observation, **fields)
-        if self.warn_unproven:
-            when = f"step {self.stats.steps} (t = {self.metric.time:.6g})"
-            warn_unproven(self.stats, before, when)
-        return u
+        return reported_step(self, self._step, observation, fields)
 
     def _step(self, observation: Observation | None, /, **fields: Any) -> FloatArray:
         """:meth:`step` before its report of steps not proven safe."""

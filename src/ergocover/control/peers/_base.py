@@ -38,8 +38,7 @@ from ergocover.control.contract import (
     TeamSize,
     load_metric_state,
     metric_state,
-    unproven_counts,
-    warn_unproven,
+    reported_step,
 )
 from ergocover.control.safety.moving import boundary_following, filter_step_moving
 from ergocover.control.safety.static import clip_to_bound, filter_velocities, reach_squared
@@ -162,12 +161,7 @@ class PeerController:
         numpy.ndarray
             Velocities ``(N, n)`` with ``|u_j| <= u_max``, safe for one period.
         """
-        before = unproven_counts(self.stats)
-        u = self._step(observation, **fields_)
-        if self.warn_unproven:
-            when = f"step {self.stats.steps} (t = {self.metric.time:.6g})"
-            warn_unproven(self.stats, before, when)
-        return u
+        return reported_step(self, self._step, observation, fields_)
 
     def _step(self, observation: Observation | None, /, **fields_: Any) -> FloatArray:
         """:meth:`step` before its report of steps not proven safe."""
