@@ -545,14 +545,7 @@ def test_run_says_its_engine_and_takes_record_every(tmp_path: Path) -> None:
     import importlib.util
 
     def cli(*args: str) -> subprocess.CompletedProcess[str]:
-        return subprocess.run(
-            [sys.executable, "-m", "ergocover", *args],
-            cwd=tmp_path,
-            capture_output=True,
-            text=True,
-            timeout=600,
-            check=False,
-        )
+        return run_cli(*args, cwd=tmp_path)
 
     short = ["--set", "simulation.duration=0.2", "--no-plots"]
     r = cli("run", "paper-fig3", "--out", "a", "--record-every", "10", *short)
