@@ -1,21 +1,27 @@
 # Quickstart: `make demo` runs the paper's figure-3 experiment; `make test` runs the test suite.
 # The first time (or after pyproject.toml changes) either one creates .venv and installs
 # ergocover into it with the dev, video and fast extras, and says so.
+# Versions: constraints/ci.txt freezes every package (pip's -c), so that a new release cannot
+# break `make lint` or `make test` by itself; `make constraints` refreshes it to the newest
+# releases that pyproject.toml allows (then run `bash .ci/run` before committing it).
 PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+EXTRAS := dev,video,fast,sweep
+CONSTRAINTS := constraints/ci.txt
+PIP_VERSION := 26.3.1
 
-.PHONY: demo test test-slow lint bench clean
+.PHONY: demo test test-slow lint layers bench constraints clean
 
 $(BIN)/python:
 	@echo "creating the virtual environment $(VENV)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet "pip==$(PIP_VERSION)"
 
-$(STAMP): pyproject.toml | $(BIN)/python
-	@echo "installing ergocover and its dev, video, fast and sweep extras into $(VENV)"
-	$(BIN)/python -m pip install --quiet -e ".[dev,video,fast,sweep]"
+$(STAMP): pyproject.toml $(CONSTRAINTS) | $(BIN)/python
+	@echo "installing ergocover and its $(EXTRAS) extras into $(VENV) (versions: $(CONSTRAINTS))"
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -31,10 +37,26 @@ lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks tools
 	$(BIN)/ruff format --check src tests benchmarks tools
 	$(BIN)/mypy src tests benchmarks tools
+
+# the import contracts (layers, math layers, cycles, numba only in the kernels package): a step
+# of its own in .ci/run, so that a type error cannot hide a broken layer
+layers: $(STAMP)
 	$(BIN)/lint-imports
+
+# newest releases allowed by pyproject.toml, in a scratch venv, frozen into $(CONSTRAINTS)
+constraints:
+	rm -rf .venv-refresh
+	$(PYTHON) -m venv .venv-refresh
+	.venv-refresh/bin/python -m pip install --quiet "pip==$(PIP_VERSION)"
+	.venv-refresh/bin/python -m pip install --quiet ".[$(EXTRAS)]"
+	{ sed -n '/^#/p' $(CONSTRAINTS); .venv-refresh/bin/python -m pip freeze --exclude-editable \
+	  | grep -v '^ergocover'; } > $(CONSTRAINTS).new
+	mv $(CONSTRAINTS).new $(CONSTRAINTS)
+	rm -rf .venv-refresh
+	@echo "refreshed $(CONSTRAINTS); now run: bash .ci/run"
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks --blas-threads 1
 
 clean:
-	rm -rf $(VENV) out .pytest_cache .mypy_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) .venv-refresh out .pytest_cache .mypy_cache .ruff_cache .hypothesis

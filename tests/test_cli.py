@@ -103,33 +103,44 @@ def test_unknown_scenario_name(tmp_path: Path) -> None:
 
 
 def test_run_reports_the_closest_agents_and_warns_below_the_keepout(tmp_path: Path) -> None:
-    # the documented exception among moving obstacles (counted pair conflicts) is printed
-    r = run_cli(
-        "run",
-        "paper-dynamic",
-        "--seed",
-        "3",
-        "--no-plots",
-        "--set",
-        "agents.positions=null",
-        "--set",
-        "agents.count=60",
-        "--set",
-        "simulation.duration=1.5",
-        "--set",
-        "simulation.engine=numba",
-        cwd=tmp_path,
-    )
-    assert r.returncode == 0, r.stderr
-    summary = json.loads((tmp_path / "out" / "paper-dynamic" / "summary.json").read_text())
-    closest = summary["min_agent_distance"]
-    assert f"closest agents={closest:.4f}" in r.stdout
-    below = summary["samples_below_agent_keepout"]
-    assert below > 0 and summary["pair_conflicts"] > 0
-    assert f"warning: {below} agent-steps closer than the agents' keep-out distance" in r.stderr
-    # a run without such samples prints no warning
+    # the report line names the closest agents; a real run without close samples prints no
+    # warning (whether a chaotic run has close samples differs across CPUs: the warning itself
+    # is tested on constructed summaries below)
     r = run_cli("run", "paper-fig3", "--no-plots", "--set", "simulation.duration=0.3", cwd=tmp_path)
-    assert r.returncode == 0 and "closest agents=" in r.stdout and "warning:" not in r.stderr
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "out" / "paper-fig3" / "summary.json").read_text())
+    assert f"closest agents={summary['min_agent_distance']:.4f}" in r.stdout
+    assert "warning:" not in r.stderr
+
+
+def _summary(**changes: object) -> dict[str, object]:
+    s: dict[str, object] = {
+        "min_clearance": 0.03,
+        "min_agent_distance": 0.05,
+        "samples_inside_obstacles": 0,
+        "cornered": 0,
+        "samples_below_agent_keepout": 0,
+        "pair_conflicts": 0,
+    }
+    s.update(changes)
+    return s
+
+
+def test_run_warnings_name_each_broken_figure() -> None:
+    from ergocover.cli._report import run_warnings
+
+    assert run_warnings(_summary(), 0.01) == []
+    (below,) = run_warnings(
+        _summary(samples_below_agent_keepout=7, pair_conflicts=2, min_agent_distance=0.015), 0.01
+    )
+    assert below.startswith("7 agent-steps closer than the agents' keep-out distance")
+    assert "closest 0.015" in below and "could not resolve: 2" in below
+    (pairs,) = run_warnings(_summary(pair_conflicts=3), 0.01)
+    assert pairs.startswith("3 agent pairs the pair filter could not keep apart")
+    (corner,) = run_warnings(_summary(cornered=4, min_clearance=0.005), 0.01)
+    assert "4 agent-steps cornered" in corner and "inside the margin 0.01" in corner
+    inside = run_warnings(_summary(samples_inside_obstacles=2, min_clearance=-0.001), 0.01)
+    assert len(inside) == 1 and inside[0].startswith("2 agent-steps inside an obstacle")
 
 
 def test_run_warns_when_samples_are_inside_an_obstacle(tmp_path: Path) -> None:

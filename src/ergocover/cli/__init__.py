@@ -23,6 +23,7 @@ from ergocover.cli._files import (
     os_reason,
     write_figures,
 )
+from ergocover.cli._report import report_line, run_warnings
 from ergocover.core.errors import ErgocoverError, UnprovenStepWarning
 
 app = typer.Typer(
@@ -399,58 +400,10 @@ def run(
     # the engine that ran ("auto" resolved): the controller's kernel
     ran_on = getattr(problem.controller, "kernel", None) or "numpy"  # the peers are numpy
     if not quiet:
-        clear = s["min_clearance"]
-        partial = "" if s.complete else f" PARTIAL ({s.steps_completed} of {s.steps_planned} steps)"
-        closest = s["min_agent_distance"]
-        agents = (
-            ""
-            if closest is None or not math.isfinite(float(closest))
-            else f"  closest agents={closest:.4f}"
-        )
-        # a partial run's phi is at the last completed step, not at the planned T
-        at = "T" if s.complete else f"t={s.steps_completed * problem.config.dt:.10g}"
-        typer.echo(
-            f"{name}{partial}: phi({at})={s['phi_final']:.3e}  min clearance="
-            f"{'n/a' if clear is None else f'{clear:.4f}'}  inside obstacles="
-            f"{s['samples_inside_obstacles']}{agents}  filter={s['safety_filter_acted']}  "
-            f"wall={s['wall_time_s']:.2f}s  engine={ran_on}  -> {folder}"
-        )
-        inside = s["samples_inside_obstacles"]
-        if inside:
-            typer.echo(
-                f"warning: {inside} agent-steps inside an obstacle (min clearance {clear:.4g}; "
-                f"agents reported cornered: {s['cornered']}); a failed agent cannot give "
-                "way to a moving obstacle; see summary.json and docs/method.md",
-                err=True,
-            )
-        cornered = s["cornered"]
-        if cornered and not inside:
-            margins = problem.obstacles.margins
-            margin = float(margins.min()) if margins.size else math.inf
-            within = clear is not None and math.isfinite(margin) and clear < margin
-            typer.echo(
-                f"warning: {cornered} agent-steps cornered (no candidate the safety filter "
-                f"could prove clear of the moving obstacles); min clearance {clear:.4g}"
-                + (f", inside the margin {margin:g}" if within else "")
-                + "; see 'Moving obstacles' in docs/method.md",
-                err=True,
-            )
-        below = s["samples_below_agent_keepout"]
-        if s["pair_conflicts"] and not below:
-            typer.echo(
-                f"warning: {s['pair_conflicts']} agent pairs the pair filter could not keep "
-                "apart without sending an agent into an obstacle's path (none came closer "
-                "than the keep-out); see 'Agents' in docs/method.md",
-                err=True,
-            )
-        if below:
-            # the documented exception among moving obstacles (docs/method.md): never silent
-            typer.echo(
-                f"warning: {below} agent-steps closer than the agents' keep-out distance "
-                f"(closest {closest:.4g}; pair conflicts the filter could not resolve: "
-                f"{s['pair_conflicts']}); see 'Agents' in docs/method.md",
-                err=True,
-            )
+        typer.echo(report_line(s, name, problem.config.dt, ran_on, folder))
+        margins = problem.obstacles.margins
+        for text in run_warnings(s, float(margins.min()) if margins.size else math.inf):
+            typer.echo(f"warning: {text}", err=True)
     if not s["complete"]:
         typer.echo(
             f"interrupted after {s['steps_completed']} steps; partial result in {folder}; "

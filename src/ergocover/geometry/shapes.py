@@ -41,6 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 from ergocover.core.errors import ErgocoverError
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 BoolArray = NDArray[np.bool_]
 
 #: Kinds of shapes, as scenario files name them.
@@ -884,7 +885,7 @@ class Polygon(_Base):
         """0 (corners)."""
         return 0.0
 
-    def _nearest(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    def _nearest(self, x: FloatArray) -> tuple[FloatArray, FloatArray, IntArray, FloatArray]:
         """Unsigned distance, closest point, its edge index and edge parameter ``t``."""
         foot, t = _segment_foot(x[:, None, :], self._a[None], self._ab[None], self._ab2[None])
         diff = x[:, None, :] - foot

@@ -1,0 +1,100 @@
+"""What ``ergocover run`` says about a finished run: its one-line report and its warnings.
+
+Both are plain functions of the summary, so that each message is tested on a constructed summary
+rather than on a chaotic run that happens to produce it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+
+def report_line(s: Mapping[str, Any], name: str, dt: float, engine: str, folder: object) -> str:
+    """The one-line report of a run.
+
+    Parameters
+    ----------
+    s
+        The run's summary (a :class:`~ergocover.sim.summary.Summary` or its dict).
+    name
+        The scenario's name.
+    dt
+        The step (s): a partial run's phi is at its last completed step, not at ``T``.
+    engine
+        The engine that ran (``"numpy"`` or ``"numba"``).
+    folder
+        Where the result was written.
+
+    Returns
+    -------
+    str
+        ``NAME: phi(T)=...  min clearance=...  inside obstacles=...  ...  -> FOLDER``.
+    """
+    clear = s["min_clearance"]
+    done, planned = s["steps_completed"], s["steps_planned"]
+    partial = "" if s["complete"] else f" PARTIAL ({done} of {planned} steps)"
+    closest = s["min_agent_distance"]
+    agents = (
+        ""
+        if closest is None or not math.isfinite(float(closest))
+        else f"  closest agents={closest:.4f}"
+    )
+    at = "T" if s["complete"] else f"t={done * dt:.10g}"
+    return (
+        f"{name}{partial}: phi({at})={s['phi_final']:.3e}  min clearance="
+        f"{'n/a' if clear is None else f'{clear:.4f}'}  inside obstacles="
+        f"{s['samples_inside_obstacles']}{agents}  filter={s['safety_filter_acted']}  "
+        f"wall={s['wall_time_s']:.2f}s  engine={engine}  -> {folder}"
+    )
+
+
+def run_warnings(s: Mapping[str, Any], smallest_margin: float) -> list[str]:
+    """The warnings of a run's safety figures, each one line, in the order they are printed.
+
+    Parameters
+    ----------
+    s
+        The run's summary.
+    smallest_margin
+        The smallest obstacle margin (``inf`` with no obstacles).
+
+    Returns
+    -------
+    list of str
+        Empty for a run with nothing to report.
+    """
+    out: list[str] = []
+    clear = s["min_clearance"]
+    inside = s["samples_inside_obstacles"]
+    if inside:
+        out.append(
+            f"{inside} agent-steps inside an obstacle (min clearance {clear:.4g}; "
+            f"agents reported cornered: {s['cornered']}); a failed agent cannot give "
+            "way to a moving obstacle; see summary.json and docs/method.md"
+        )
+    cornered = s["cornered"]
+    if cornered and not inside:
+        within = clear is not None and math.isfinite(smallest_margin) and clear < smallest_margin
+        out.append(
+            f"{cornered} agent-steps cornered (no candidate the safety filter "
+            f"could prove clear of the moving obstacles); min clearance {clear:.4g}"
+            + (f", inside the margin {smallest_margin:g}" if within else "")
+            + "; see 'Moving obstacles' in docs/method.md"
+        )
+    below = s["samples_below_agent_keepout"]
+    if s["pair_conflicts"] and not below:
+        out.append(
+            f"{s['pair_conflicts']} agent pairs the pair filter could not keep "
+            "apart without sending an agent into an obstacle's path (none came closer "
+            "than the keep-out); see 'Agents' in docs/method.md"
+        )
+    if below:
+        # the documented exception among moving obstacles (docs/method.md): never silent
+        out.append(
+            f"{below} agent-steps closer than the agents' keep-out distance "
+            f"(closest {s['min_agent_distance']:.4g}; pair conflicts the filter could not "
+            f"resolve: {s['pair_conflicts']}); see 'Agents' in docs/method.md"
+        )
+    return out
