@@ -28,7 +28,7 @@ It hands back to numpy, so that every rare branch has one implementation:
   escape fan, on the law's controls.
 
 :func:`team_is_apart` is the "nothing to do" test of the second-order pair filter. The numpy
-step and this one agree per step to rounding (``tests/test_kernels.py``).
+step and this one agree per step to rounding (``tests/control/test_kernels.py``).
 """
 
 # mypy: disable-error-code="misc,no-untyped-def,no-untyped-call"

@@ -18,7 +18,7 @@ import pytest
 
 from ergocover.io.loading import builtin_names
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STORE = ROOT / "tests" / "data" / "reference_positions.npz"
 
 

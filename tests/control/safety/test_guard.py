@@ -23,7 +23,7 @@ from ergocover.core.errors import ErgocoverError, UnsafeStateError
 from ergocover.geometry.masking import masked_mu
 from ergocover.geometry.obstacles import CircularObstacle, ObstacleSet
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "errors.md"
+DOCS = Path(__file__).resolve().parents[3] / "docs" / "errors.md"
 TABLE_HEAD = "| case | message (`UnsafeStateError`) |\n"
 BASIS = FourierBasis(Domain((1.0, 1.0)), modes=12)
 OBSTACLES = ObstacleSet.from_obstacles([CircularObstacle((0.5, 0.5), 0.1, 0.01, 0.05)], ndim=2)
@@ -122,7 +122,7 @@ def test_docs_list_every_unsafe_state_message() -> None:
         DOCS.write_text(text[:start] + table + text[end:])
         return
     assert text[start:end].rstrip("\n") + "\n" == table, (
-        "docs/errors.md is out of date: ERGOCOVER_WRITE_DOCS=1 pytest tests/test_guard.py"
+        "docs/errors.md is out of date: ERGOCOVER_WRITE_DOCS=1 pytest tests/control/safety/test_guard.py"
     )
 
 

@@ -212,7 +212,7 @@ def test_every_help_text(tmp_path: Path, command: str | None) -> None:
 # Each case: a damaged result folder, a run that cannot finish, or a refused option, through the
 # real command. Each is a row of the "Result folders, ..." section of docs/errors.md (the test
 # checks it is there); ERGOCOVER_WRITE_ERRORS_MD=1 rewrites the row's full message from this run.
-ERRORS_MD = Path(__file__).resolve().parents[1] / "docs" / "errors.md"
+ERRORS_MD = Path(__file__).resolve().parents[2] / "docs" / "errors.md"
 SECTION = "## Result folders, runs that end early, and the machine"
 SHORT = ["--set", "simulation.duration=0.2"]
 

@@ -21,7 +21,7 @@ from ergocover.io.map_files import load_map, read_pgm
 from ergocover.sim.engine import simulate
 from ergocover.sim.results import Result
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _star(rng: np.random.Generator, center: np.ndarray, size: float) -> list[list[float]]:

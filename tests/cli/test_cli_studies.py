@@ -15,7 +15,7 @@ CLI = [sys.executable, "-m", "ergocover"]
 
 
 def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
     return subprocess.run(
         [*CLI, *args], cwd=cwd, capture_output=True, text=True, timeout=600, check=False, env=env
     )
@@ -97,7 +97,7 @@ def test_an_interrupted_sweep_keeps_its_runs_and_resumes(tmp_path: Path) -> None
         "set: {simulation.duration: 1.0, basis.modes: 10, target.resolution: 20}\n"
         "axes: {simulation.seed: {from: 0, to: 23}, agents.count: [3]}\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "src")}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
     proc = subprocess.Popen(
         [*CLI, "sweep", "slow.yaml", "--out", "s", "--workers", "0"],
         cwd=tmp_path,

@@ -346,7 +346,7 @@ def test_error_table(tmp_path: Path, case: str, spec: Any, fragment: str) -> Non
         assert "scenario.yaml" in result.output
 
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "errors.md"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "errors.md"
 TABLE_HEAD = "| case | the test looks for | full message |\n|---|---|---|\n"
 
 
@@ -370,7 +370,7 @@ def test_docs_table_is_the_test_table(tmp_path: Path) -> None:
         DOCS.write_text(text[:start] + table + text[end:])
         return
     assert text[start:end] == table, (
-        "docs/errors.md is out of date: ERGOCOVER_WRITE_DOCS=1 pytest tests/test_errors.py -k docs"
+        "docs/errors.md is out of date: ERGOCOVER_WRITE_DOCS=1 pytest tests/cli/test_errors.py -k docs"
     )
 
 
