@@ -370,7 +370,8 @@ def test_docs_table_is_the_test_table(tmp_path: Path) -> None:
         DOCS.write_text(text[:start] + table + text[end:])
         return
     assert text[start:end] == table, (
-        "docs/errors.md is out of date: ERGOCOVER_WRITE_DOCS=1 pytest tests/cli/test_errors.py -k docs"
+        "docs/errors.md is out of date: "
+        "ERGOCOVER_WRITE_DOCS=1 pytest tests/cli/test_errors.py -k docs"
     )
 
 

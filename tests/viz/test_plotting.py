@@ -15,6 +15,7 @@ import numpy as np
 from matplotlib.colors import to_rgba
 from matplotlib.image import imread
 from matplotlib.patches import Circle
+from test_animation import synthetic
 
 import ergocover
 from ergocover.api import prepare
@@ -29,7 +30,6 @@ from ergocover.viz.figures import (
     snapshot_indices,
 )
 from ergocover.viz.style import agent_colors, background_density
-from test_animation import synthetic
 
 
 def test_snapshot_contents() -> None:

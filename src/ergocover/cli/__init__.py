@@ -33,7 +33,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 # Help texts go through rich markup, where "[video]" or "[default: x]" would be read as tags
-# and vanish: write a literal "[" as "\\[" (see tests/test_cli.py::test_every_help_text).
+# and vanish: write a literal "[" as "\\[" (see tests/cli/test_cli.py::test_every_help_text).
 # A command's help ends at the "\f" of its docstring: the numpydoc sections after it document
 # the function for readers of the code and stay out of --help.
 

@@ -50,6 +50,29 @@ class AvoidanceOptions:
     agent_band: float = 0.05
     safety_filter: bool = True
 
+    @property
+    def agent_keepout(self) -> float:
+        """``D = agent_radius + agent_margin``: the keep-out distance between agent centres.
+
+        The one place where the sum is formed (the pair filters, the guard, the agents'
+        avoidance fields and the engine's check all read it here).
+        """
+        return self.agent_radius + self.agent_margin
+
+    @property
+    def pair_keepout(self) -> float:
+        """``D`` when the pair filters keep it (``safety_filter`` and ``inter_agent``), else 0."""
+        return self.agent_keepout if self.safety_filter and self.inter_agent else 0.0
+
+    @property
+    def checked_keepout(self) -> float:
+        """``D`` when agents avoid each other at all (``inter_agent``), else 0.
+
+        What the engine checks and counts (``samples_below_agent_keepout``); without the
+        safety filter nothing guarantees it, and the count shows it.
+        """
+        return self.agent_keepout if self.inter_agent else 0.0
+
     def __post_init__(self) -> None:
         if self.bump not in BUMP_NAMES:
             raise ValueError(f"unknown bump {self.bump!r}; choose one of {', '.join(BUMP_NAMES)}")

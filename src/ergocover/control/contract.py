@@ -553,6 +553,9 @@ class Controller(Protocol):
         The running ergodic metric (eq. 2-4).
     stats
         Counters (:class:`ControllerStats` or a subclass).
+    agent_keepout
+        The keep-out distance between agent centres that the controller's pair filters keep
+        (0: none); a simulation checks the same distance.
     """
 
     order: ClassVar[int]
@@ -581,6 +584,11 @@ class Controller(Protocol):
     @property
     def bound(self) -> float:
         """The control bound (``u_max`` or ``F_max``)."""
+        ...
+
+    @property
+    def agent_keepout(self) -> float:
+        """The keep-out distance between agents that the pair filters keep (0: none)."""
         ...
 
     @property
@@ -771,7 +779,7 @@ def check_controller(
     >>> check_controller(FirstOrderController(basis, mu, u_max=1.0, dt=0.01))
     """
     problems: list[str] = []
-    for name in ("order", "dt", "basis", "metric", "stats", "bound", "phi"):
+    for name in ("order", "dt", "basis", "metric", "stats", "bound", "phi", "agent_keepout"):
         if not hasattr(ctrl, name):
             problems.append(f"missing attribute {name!r}")
     for name in (

@@ -120,7 +120,7 @@ class _Geometry:
         self.outer_sq = self.influence**2 * PREFILTER_SLACK
         keep = band = 0.0
         if opts is not None:
-            keep = opts.agent_radius + opts.agent_margin
+            keep = opts.agent_keepout
             band = keep + opts.agent_band
         self.agent_outer = band
         # bump constants: static obstacles, then one column shared by all agent-obstacles
@@ -184,7 +184,7 @@ class _ClearanceTests:
         width = m + n_agents
         slack = 1.0 + 1e-9
         opts = geo.options
-        keep = 0.0 if opts is None else opts.agent_radius + opts.agent_margin
+        keep = 0.0 if opts is None else opts.agent_keepout
         apart = (keep * PAIR_INFLATE + 2.0 * step * slack) ** 2 * (1.0 + 1e-12) * slack
         own = (np.arange(n_agents), m + np.arange(n_agents))
         self.guard = np.full((n_agents, width), -1.0)
@@ -333,9 +333,9 @@ class FirstOrderController:
         obs = self.obstacles
         if self.avoidance is not None and len(obs):
             room = float((obs.margins + obs.bands).min())
-            if self.u_max * self.dt > room:
+            if self.step_length > room:
                 raise UnsafeStateError(
-                    f"the step u_max*dt = {self.u_max * self.dt:g} is longer than the smallest "
+                    f"the step u_max*dt = {self.step_length:g} is longer than the smallest "
                     f"margin + band = {room:g} of the obstacles, so the avoidance law could not "
                     f"act in time; use dt <= {room / self.u_max:g} or wider bands"
                 )
@@ -351,9 +351,9 @@ class FirstOrderController:
                 )
             if self.avoidance is not None:
                 room = float((self.shapes.margins + self.shapes.bands).min())
-                if self.u_max * self.dt > room:
+                if self.step_length > room:
                     raise UnsafeStateError(
-                        f"the step u_max*dt = {self.u_max * self.dt:g} is longer than the "
+                        f"the step u_max*dt = {self.step_length:g} is longer than the "
                         f"smallest margin + band = {room:g} of the shapes, so the avoidance law "
                         f"could not act in time; use dt <= {room / self.u_max:g} or wider bands"
                     )
@@ -403,6 +403,19 @@ class FirstOrderController:
         """
         tables = self.basis.tables(positions)
         return self.basis.contract_gradient(self.metric.weighted_S(), tables)
+
+    @property
+    def agent_keepout(self) -> float:
+        """The keep-out distance between agents that the pair filters keep (0: none).
+
+        :attr:`AvoidanceOptions.pair_keepout`; 0 for the baseline without avoidance.
+        """
+        return 0.0 if self.avoidance is None else self.avoidance.pair_keepout
+
+    @property
+    def step_length(self) -> float:
+        """The longest step ``u_max dt`` (the controller's one place for the product)."""
+        return self.u_max * self.dt
 
     @property
     def bound(self) -> float:
@@ -467,7 +480,7 @@ class FirstOrderController:
                 c_next = np.concatenate([c_next, parked])
         geo = self._geometry(obs)
         shapes = self.shapes if opts is not None else None
-        world = None if shapes is None else _ShapeStep(shapes, ob, self.u_max * self.dt)
+        world = None if shapes is None else _ShapeStep(shapes, ob, self.step_length)
         guard = None
         shape_guard = None
         quick = _import_numba_kernel() if self.kernel == "numba" and world is None else None
@@ -543,7 +556,7 @@ class FirstOrderController:
             and not (
                 (parked is None or not parked.size)
                 and (pairs_are_apart if quick is None else quick.pairs_are_apart)(
-                    x, u, self.dt, (opts.agent_radius + opts.agent_margin) * PAIR_INFLATE
+                    x, u, self.dt, opts.agent_keepout * PAIR_INFLATE
                 )
             )
         ):
@@ -561,7 +574,7 @@ class FirstOrderController:
         (:class:`~ergocover.core.errors.UnsafeStateWarning`) unless ``on_unsafe="recover"``."""
         opts = self.avoidance
         assert opts is not None
-        keep = opts.agent_radius + opts.agent_margin
+        keep = opts.agent_keepout
         # the filters keep PAIR_INFLATE * D; rounding of a measurement may lose a little of it
         floor = keep * (1.0 - 1e-9)
         no_parked = parked is None or not parked.size
@@ -601,8 +614,8 @@ class FirstOrderController:
         so the others give way to them."""
         opts = self.avoidance
         assert opts is not None
-        keep = opts.agent_radius + opts.agent_margin
-        reach = 2.0 * keep + 2.0 * self.u_max * self.dt
+        keep = opts.agent_keepout
+        reach = 2.0 * keep + 2.0 * self.step_length
         away = away_directions(x, agents, reach, parked)
         # coincident agents have no direction between them: each leaves at its own angle (the
         # golden angle times its index, so that no two agents share one)
@@ -759,7 +772,7 @@ class FirstOrderController:
 
         opts = self.avoidance
         assert opts is not None
-        keep = opts.agent_radius + opts.agent_margin
+        keep = opts.agent_keepout
         dt = self.dt
         domain = self.basis.domain
         keep2 = geo.keepout**2
@@ -768,7 +781,7 @@ class FirstOrderController:
         if locked_at_start is not None:
             locked |= locked_at_start
         steps = u.copy()
-        reach2 = (2.0 * self.u_max * dt + keep) ** 2
+        reach2 = (2.0 * self.step_length + keep) ** 2
         for round_ in range(_MOVING_ROUNDS + 1):
             end = x + res.controls * dt
             q = end[:, None, :] - c_next[None]
@@ -856,14 +869,14 @@ class FirstOrderController:
         """
         opts = self.avoidance
         assert opts is not None
-        keep = opts.agent_radius + opts.agent_margin
+        keep = opts.agent_keepout
         upper = self.basis.domain.upper
         res = self._pair_filter(x, u, keep, parked)
         if c_next is not None and res.acted.any() and geo.keepout.size:
             res = self._team_among_moving(x, u, res, parked, centers, c_next, geo)
         if world is not None and res.held.any():
             idx = np.flatnonzero(res.held)
-            reach = keep + 2.0 * self.u_max * self.dt
+            reach = keep + 2.0 * self.step_length
             away = away_directions(x, idx, reach, parked) * (self.u_max * (1.0 - 1e-12))
             if geo.keepout.size:
                 away = filter_velocities(
@@ -1119,8 +1132,7 @@ class FirstOrderController:
         spec.tables(x)
         sf = spec.sum_f(dt)  # dt * sum_j f_k(x_j), as ErgodicMetric.accumulate adds it
         np.add(metric.trajectory_sum, sf, out=metric.trajectory_sum)
-        metric.agent_time += n_agents * dt
-        metric.time += dt
+        metric.tick(n_agents, dt)
         s_k = np.multiply(metric.mu, metric.agent_time, out=buf.s_k)
         np.subtract(metric.trajectory_sum, s_k, out=s_k)
         b = spec.gradient(s_k)
@@ -1259,7 +1271,7 @@ class FirstOrderController:
         opts = self.avoidance
         pair_keep = 0.0
         if opts is not None and opts.safety_filter and opts.inter_agent and x.shape[0] > 1:
-            pair_keep = opts.agent_radius + opts.agent_margin
+            pair_keep = opts.agent_keepout
         total = np.zeros(3, dtype=np.int64)
         pairs = np.zeros(3, dtype=np.int64)
         exits = np.zeros(1, dtype=np.int64)
@@ -1317,8 +1329,7 @@ class FirstOrderController:
         # the kernel adds to the trajectory sums in place and returns its counts; the
         # controller keeps its own metric and counters
         metric = self.metric
-        metric.agent_time += n_agents * self.dt
-        metric.time += self.dt
+        metric.tick(n_agents, self.dt)
         u, counts = stepper.step(  # type: ignore[attr-defined]
             x, centers, metric.trajectory_sum, metric.mu, metric.agent_time, filtered
         )

@@ -1022,8 +1022,7 @@ class SecondOrderController:
         self.kernel_paths[status] += 1
         if status == 1:
             return None
-        metric.agent_time += n_agents * self.dt
-        metric.time += self.dt
+        metric.tick(n_agents, self.dt)
         st = self.stats
         st.steps += 1
         c = buf.counts

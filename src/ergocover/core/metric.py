@@ -112,6 +112,21 @@ class ErgodicMetric:
             Step length.
         """
         self.trajectory_sum += sum_f * dt
+        self.tick(n_agents, dt)
+
+    def tick(self, n_agents: int, dt: float) -> None:
+        """Advance the metric's clock by one step: ``t += dt`` and ``A += n_agents dt``.
+
+        The one place where the clock moves; every step kernel that adds to
+        :attr:`trajectory_sum` by itself (in place, or in compiled code) calls it.
+
+        Parameters
+        ----------
+        n_agents
+            Number of active agents during the step.
+        dt
+            Step length.
+        """
         self.agent_time += n_agents * dt
         self.time += dt
 

@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ergocover.control.avoidance import AvoidanceOptions
 from ergocover.control.dynamics import DoubleIntegrator, SingleIntegrator, check_pair
 from ergocover.control.first_order import FirstOrderController
 from ergocover.control.safety.braking import braking_distance, segment_safe
@@ -574,9 +573,7 @@ def sim_config(s: Scenario, initial_positions: FloatArray) -> SimConfig:
         scenario_yaml=dump_scenario(resolved_scenario(s, initial_positions + frame_origin(s))),
         # the engine checks and reports the distance whenever agents avoid each other, also
         # without the safety filter (then nothing guarantees it: the count shows it)
-        agent_keepout=(
-            s.avoidance.agent_radius + s.avoidance.agent_margin if s.avoidance.inter_agent else 0.0
-        ),
+        agent_keepout=s.avoidance.checked_keepout,
         planned_duration=sim.duration,
     )
 
@@ -724,15 +721,7 @@ def build_problem(s: Scenario) -> ScenarioProblem:
         )
     avoidance = None
     if s.avoidance.enabled:
-        a = s.avoidance
-        avoidance = AvoidanceOptions(
-            bump=a.bump,
-            inter_agent=a.inter_agent,
-            agent_radius=a.agent_radius,
-            agent_margin=a.agent_margin,
-            agent_band=a.agent_band,
-            safety_filter=a.safety_filter,
-        )
+        avoidance = s.avoidance.options()
     v0 = None
     controller: FirstOrderController | SecondOrderController
     dynamics: SingleIntegrator | DoubleIntegrator

@@ -12,7 +12,6 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-from ergocover.control.avoidance import AvoidanceOptions
 from ergocover.control.contract import Controller
 from ergocover.control.dynamics import SingleIntegrator
 from ergocover.control.peers.hedac import HedacController
@@ -74,10 +73,7 @@ def agent_keepout(ctrl: Controller) -> float:
     float
         ``D``, or 0 when the pair filter is off (or the controller has no avoidance options).
     """
-    opts = getattr(ctrl, "avoidance", None)
-    if isinstance(opts, AvoidanceOptions) and opts.safety_filter and opts.inter_agent:
-        return float(opts.agent_radius + opts.agent_margin)
-    return 0.0
+    return float(ctrl.agent_keepout)
 
 
 def make_controller(

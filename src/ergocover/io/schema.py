@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, model_validator
 
+from ergocover.control.avoidance import AvoidanceOptions
 from ergocover.sim.records import auto_record_every
 
 #: Above this many Euler steps a run needs ``simulation.force: true``.
@@ -685,9 +686,25 @@ class AvoidanceSpec(_Model):
         ``agent_radius + agent_margin`` when avoidance, the safety filter and inter-agent
         avoidance are all on (:mod:`~ergocover.control.safety.team`), else 0.
         """
-        if self.enabled and self.safety_filter and self.inter_agent:
-            return self.agent_radius + self.agent_margin
-        return 0.0
+        return self.options().pair_keepout if self.enabled else 0.0
+
+    @property
+    def checked_keepout(self) -> float:
+        """Keep-out distance the engine checks and counts (0: none): ``agent_radius +
+        agent_margin`` when agents avoid each other (guaranteed or not), else 0."""
+        return self.options().checked_keepout
+
+    def options(self) -> AvoidanceOptions:
+        """The controllers' :class:`~ergocover.control.avoidance.AvoidanceOptions` of this
+        section (where the keep-out distance is formed)."""
+        return AvoidanceOptions(
+            bump=self.bump,
+            inter_agent=self.inter_agent,
+            agent_radius=self.agent_radius,
+            agent_margin=self.agent_margin,
+            agent_band=self.agent_band,
+            safety_filter=self.safety_filter,
+        )
 
 
 class SimulationSpec(_Model):

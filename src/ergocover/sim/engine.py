@@ -41,7 +41,7 @@ from ergocover.core.densities import mu_coefficients
 from ergocover.core.errors import OutputError
 from ergocover.geometry.masking import masked_density
 from ergocover.geometry.obstacles import clearance as clearance_matrix
-from ergocover.sim.problem import Problem
+from ergocover.sim.problem import Problem, check_consistent
 from ergocover.sim.records import (
     MERGE_BYTES,
     MemoryStore,
@@ -205,6 +205,7 @@ class Simulation:
     def _init(
         self, problem: Problem, records: Path | None, fresh: bool, chunk_records: int | None
     ) -> None:
+        check_consistent(problem)  # a controller's dt may have been set after the problem
         self.problem = problem
         cfg = problem.config
         self.config = cfg

@@ -16,6 +16,7 @@ from ergocover.control.dynamics import Dynamics
 from ergocover.core.basis import FourierBasis
 from ergocover.core.densities import Density
 from ergocover.core.domain import Domain
+from ergocover.core.errors import ConfigurationError
 from ergocover.geometry.motion import ObstacleMotion
 from ergocover.geometry.obstacles import ObstacleSet
 from ergocover.geometry.shapes import ShapeSet
@@ -179,6 +180,9 @@ class Problem:
             return None
         return np.asarray(m.centers(t) - self.shape_references)
 
+    def __post_init__(self) -> None:
+        check_consistent(self)
+
     @property
     def total_agents(self) -> int:
         """Agents at the start plus those that join later."""
@@ -188,3 +192,39 @@ class Problem:
     def moving(self) -> bool:
         """Whether any obstacle moves."""
         return self.motion is not None and self.motion.moving
+
+
+def check_consistent(problem: Problem) -> None:
+    """Refuse a problem whose parts disagree on a physical quantity held in two places.
+
+    The step ``dt`` is the configuration's (:attr:`SimConfig.dt`); the controller integrates its
+    metric and checks its steps with its own ``dt``, so the two must be the same number. The
+    keep-out between agents that the controller's pair filters keep
+    (``controller.agent_keepout``) must be the one the engine checks
+    (:attr:`SimConfig.agent_keepout`); the engine may check a distance that nothing keeps (the
+    safety filter off: it is counted), never the reverse.
+
+    Parameters
+    ----------
+    problem
+        The problem (also checked by the engine when it starts, in case either was changed).
+
+    Raises
+    ------
+    ConfigurationError
+        Naming both values.
+    """
+    cfg, ctrl = problem.config, problem.controller
+    dt = float(ctrl.dt)
+    if dt != cfg.dt:
+        raise ConfigurationError(
+            f"the controller's dt = {dt!r} differs from the simulation's dt = {cfg.dt!r} "
+            "(SimConfig.dt): build the controller with the simulation's step"
+        )
+    keep = float(getattr(ctrl, "agent_keepout", 0.0))
+    if keep > 0.0 and keep != cfg.agent_keepout:
+        raise ConfigurationError(
+            f"the controller keeps agents {keep!r} apart (agent_keepout) but the simulation "
+            f"checks {cfg.agent_keepout!r} (SimConfig.agent_keepout): give both the same "
+            "keep-out distance"
+        )

@@ -122,7 +122,8 @@ def test_docs_list_every_unsafe_state_message() -> None:
         DOCS.write_text(text[:start] + table + text[end:])
         return
     assert text[start:end].rstrip("\n") + "\n" == table, (
-        "docs/errors.md is out of date: ERGOCOVER_WRITE_DOCS=1 pytest tests/control/safety/test_guard.py"
+        "docs/errors.md is out of date: "
+        "ERGOCOVER_WRITE_DOCS=1 pytest tests/control/safety/test_guard.py"
     )
 
 

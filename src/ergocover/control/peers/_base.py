@@ -181,8 +181,7 @@ class PeerController:
         spec.tables(x)
         metric = self.metric
         np.add(metric.trajectory_sum, spec.sum_f(self.dt), out=metric.trajectory_sum)
-        metric.agent_time += x.shape[0] * self.dt
-        metric.time += self.dt
+        metric.tick(x.shape[0], self.dt)
         self.stats.steps += 1
         obs = self.obstacles
         assert obs is not None
