@@ -63,10 +63,10 @@ def _has_kernel_field() -> bool:
 
 def _numba_available() -> bool:
     try:
-        import numba  # noqa: F401
-    except ImportError:
+        from ergocover.control import _kernels
+    except ImportError:  # an older ergocover, without the kernels package
         return False
-    return _has_kernel_field()
+    return _kernels.unavailable() is None and _has_kernel_field()
 
 
 def warm_compiled() -> None:

@@ -243,3 +243,19 @@ def test_checker_finds_what_is_missing(monkeypatch: pytest.MonkeyPatch) -> None:
         "half: no Returns section",
         "no_doc: no docstring",
     ]
+
+
+def test_every_package_docstring_names_its_modules() -> None:
+    packages = [
+        m.name
+        for m in pkgutil.walk_packages(ergocover.__path__, "ergocover.")
+        if m.ispkg and not m.name.endswith(".builtin")
+    ]
+    missing = []
+    for name in ["ergocover", *packages]:
+        pkg = importlib.import_module(name)
+        doc = pkg.__doc__ or ""
+        for mod in pkgutil.iter_modules(pkg.__path__):
+            if mod.name != "__main__" and mod.name not in doc:
+                missing.append(f"{name}.{mod.name}")
+    assert not missing, f"modules not named in their package's docstring: {missing}"

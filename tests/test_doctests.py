@@ -11,7 +11,7 @@ import pytest
 import ergocover
 
 # Modules that need an optional extra to import at all; without it their examples are skipped.
-OPTIONAL = {"ergocover.control._numba": "numba"}
+OPTIONAL = {"ergocover.control._kernels.first_order": "numba"}
 
 # The entry points a newcomer meets first each show a runnable example.
 ENTRY_POINTS = (

@@ -23,7 +23,7 @@ from numba import njit  # noqa: TID253 - this tool times the compiled kernels
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from ergocover.api import prepare
-from ergocover.control import _numba as K
+from ergocover.control._kernels import first_order as K
 from ergocover.control.first_order import FirstOrderController
 
 

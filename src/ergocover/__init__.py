@@ -17,7 +17,13 @@ The package is layered; each subpackage imports only those listed before it:
 ``io``
     scenario files, their checks, and building a simulation from one.
 ``viz``
-    figures and animations (matplotlib, imported lazily).
+    figures, animations and the HTML pages (matplotlib, imported lazily).
+``api``
+    :func:`~ergocover.api.run` and :func:`~ergocover.api.prepare`, the Python entry points.
+``cli``
+    the ``ergocover`` command (``python -m ergocover`` runs it through ``__main__``).
+
+``_version`` holds the version string.
 
 The names below are re-exported lazily (PEP 562), so ``import ergocover`` stays cheap and
 ``import ergocover.control`` never loads pydantic, YAML or matplotlib.
@@ -44,6 +50,8 @@ _EXPORTS: dict[str, str] = {
     "mu_coefficients": "ergocover.core.densities",
     "ErgocoverError": "ergocover.core.errors",
     "ConfigurationError": "ergocover.core.errors",
+    "DensityError": "ergocover.core.errors",
+    "OutputError": "ergocover.core.errors",
     "ScenarioError": "ergocover.core.errors",
     "UnsafeStateError": "ergocover.core.errors",
     "UnsafeStateWarning": "ergocover.core.errors",
@@ -63,6 +71,7 @@ _EXPORTS: dict[str, str] = {
     # sim
     "Result": "ergocover.sim.results",
     "Summary": "ergocover.sim.summary",
+    "LargeRunWarning": "ergocover.sim.records",
     "load_result": "ergocover.sim.results",
     "save_result": "ergocover.sim.results",
     # io and the API on top
@@ -72,12 +81,15 @@ _EXPORTS: dict[str, str] = {
     "run": "ergocover.api",
 }
 
+# a literal for static tools; tests/test_exports.py keeps it, _EXPORTS and the TYPE_CHECKING
+# block below naming the same public names
 __all__ = [
     "AvoidanceOptions",
     "Boxes",
     "CircularObstacle",
     "ConfigurationError",
     "Controller",
+    "DensityError",
     "Domain",
     "ErgocoverError",
     "ErgodicMetric",
@@ -85,10 +97,12 @@ __all__ = [
     "FourierBasis",
     "GaussianMixture",
     "GridDensity",
+    "LargeRunWarning",
     "NonFiniteStateError",
     "Observation",
     "ObstacleMask",
     "ObstacleSet",
+    "OutputError",
     "Result",
     "Scenario",
     "ScenarioError",
@@ -142,14 +156,20 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from ergocover.core.domain import Domain
     from ergocover.core.errors import (
         ConfigurationError,
+        DensityError,
         ErgocoverError,
+        NonFiniteStateError,
+        OutputError,
         ScenarioError,
+        UnprovenStepWarning,
         UnsafeStateError,
+        UnsafeStateWarning,
     )
     from ergocover.core.metric import ErgodicMetric
     from ergocover.geometry.masking import masked_mu
     from ergocover.geometry.obstacles import CircularObstacle, ObstacleSet
     from ergocover.io.loading import load_scenario
     from ergocover.io.schema import Scenario
+    from ergocover.sim.records import LargeRunWarning
     from ergocover.sim.results import Result, load_result, save_result
     from ergocover.sim.summary import Summary

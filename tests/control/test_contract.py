@@ -139,6 +139,41 @@ def test_checker_reports_missing_methods() -> None:
         check_controller(Bare())  # type: ignore[arg-type]
 
 
+class _NegativeKeepout(FirstOrderController):
+    @property
+    def agent_keepout(self) -> float:
+        return -0.01
+
+
+def test_checker_reports_a_broken_block_protocol() -> None:
+    ctrl = FirstOrderController(BASIS, MU, u_max=5.0, dt=1e-3, obstacles=OBSTACLES)
+    ctrl.kernel = "fortran"  # after the constructor's own check
+    with pytest.raises(ContractError, match="kernel must be 'numpy' or 'numba', got 'fortran'"):
+        check_controller(ctrl, steps=4)
+
+
+def test_checker_reports_a_negative_keepout() -> None:
+    ctrl = _NegativeKeepout(BASIS, MU, u_max=5.0, dt=1e-3, obstacles=OBSTACLES)
+    with pytest.raises(ContractError, match="agent_keepout must be finite and >= 0"):
+        check_controller(ctrl, steps=4)
+
+
+def test_every_check_is_a_small_function_of_its_own() -> None:
+    from ergocover.control import contract
+
+    names = [fn.__name__ for _, fn in contract.CHECKS]
+    assert names == [
+        "check_positional_refused",
+        "check_rollouts",
+        "check_round_trip",
+        "check_team_changes",
+        "check_block_stepping",
+    ]
+    ctrl = FirstOrderController(BASIS, MU, u_max=5.0, dt=1e-3, obstacles=OBSTACLES)
+    case = contract.CheckCase(np.array([[0.2, 0.2], [0.8, 0.3]]), np.zeros((2, 2)), 4)
+    assert all(fn(ctrl, case) == [] for _, fn in contract.CHECKS)
+
+
 def test_engine_drives_any_contract_controller_the_same_way() -> None:
     """One engine path for both orders: a second-order run and a first-order run both finish."""
     for name in ("paper-fig3", "paper-fig7"):

@@ -107,7 +107,7 @@ def test_compiled_sums_do_not_drift_over_a_whole_run(agents: int) -> None:
 def test_compiled_harmonic_sums_of_every_small_team(agents: int) -> None:
     # no agents (every agent failed) and 2 to 5 take the BLAS products, one agent its own pass
     pytest.importorskip("numba")
-    from ergocover.control import _numba
+    from ergocover.control._kernels import first_order as _numba
 
     basis = FourierBasis(Domain((1.0, 1.5)), 7)
     mu = np.ascontiguousarray(mu_coefficients(Uniform(), basis, resolution=14))
@@ -235,7 +235,7 @@ def test_quick_safety_tests_imply_nothing_to_do(
 ) -> None:
     """The compiled "nothing to do" tests never skip work the numpy guard or pair filter would
     do: when they say clear, check_state returns None and the pair filter changes nothing."""
-    from ergocover.control import _numba
+    from ergocover.control._kernels import first_order as _numba
     from ergocover.control.safety.guard import check_state
     from ergocover.control.safety.team import first_order_team_filter
 
@@ -267,7 +267,7 @@ def test_quick_safety_tests_imply_nothing_to_do(
 
 
 def test_quick_safety_tests_catch_the_unsafe_cases() -> None:
-    from ergocover.control import _numba
+    from ergocover.control._kernels import first_order as _numba
 
     upper = np.ones(2)
     centers, keepout = np.array([[0.5, 0.5]]), np.array([0.1])
@@ -304,7 +304,7 @@ def _brute_pairs(x: np.ndarray, radius: float) -> set[tuple[int, int]]:
 def test_compiled_close_pairs_are_exactly_the_close_pairs(
     n_points: int, ndim: int, radius: float, layout: str, seed: int
 ) -> None:
-    k = pytest.importorskip("ergocover.control._numba")
+    k = pytest.importorskip("ergocover.control._kernels.first_order")
     rng = np.random.default_rng(seed)
     x = rng.random((n_points, ndim))
     if layout == "clustered":
@@ -322,7 +322,7 @@ def test_compiled_close_pairs_are_exactly_the_close_pairs(
 
 
 def test_compiled_grid_memory_is_linear_in_the_agents() -> None:
-    k = pytest.importorskip("ergocover.control._numba")
+    k = pytest.importorskip("ergocover.control._kernels.first_order")
     rng = np.random.default_rng(0)
     for n_points in (100, 10_000):
         # a huge, sparse world: cells as wide as the radius would be 10^10 of them
@@ -344,7 +344,7 @@ def test_compiled_grid_memory_is_linear_in_the_agents() -> None:
 def test_compiled_pair_filter_is_the_numpy_one_bit_for_bit(
     n_points: int, ndim: int, spread: float, speed: float, seed: int
 ) -> None:
-    k = pytest.importorskip("ergocover.control._numba")
+    k = pytest.importorskip("ergocover.control._kernels.first_order")
     from ergocover.control.safety.team import first_order_team_filter
 
     rng = np.random.default_rng(seed)
@@ -374,7 +374,7 @@ def test_compiled_pair_filter_is_the_numpy_one_bit_for_bit(
 def test_compiled_guard_decides_and_steers_as_check_state(
     n_points: int, ndim: int, n_obs: int, layout: str, seed: int
 ) -> None:
-    k = pytest.importorskip("ergocover.control._numba")
+    k = pytest.importorskip("ergocover.control._kernels.first_order")
     from ergocover.control.safety.guard import check_state
     from ergocover.core.errors import UnsafeStateError
 
@@ -453,7 +453,7 @@ def test_compiled_directions_of_a_team_with_vanishing_rows() -> None:
 
     from ergocover.control import avoidance
 
-    pytest.importorskip("ergocover.control._numba")
+    pytest.importorskip("ergocover.control._kernels.first_order")
 
     @numba.njit
     def both(b, x, centers, keepout):  # type: ignore[no-untyped-def]
@@ -487,7 +487,7 @@ def test_compiled_directions_of_a_team_with_vanishing_rows() -> None:
 def test_numpy_quick_pair_test_is_the_compiled_one(
     n_points: int, ndim: int, keep: float, speed: float, seed: int
 ) -> None:
-    k = pytest.importorskip("ergocover.control._numba")
+    k = pytest.importorskip("ergocover.control._kernels.first_order")
     from ergocover.control.safety.team import pairs_are_apart
 
     rng = np.random.default_rng(seed)
@@ -547,7 +547,7 @@ def test_compiled_bookkeeping_counts_as_numpy_does(name: str, overrides: list[st
 def test_compiled_block_checks_against_brute_force(
     n_steps: int, n_team: int, n_parked: int, ndim: int, moving: bool, seed: int
 ) -> None:
-    k = pytest.importorskip("ergocover.control._numba")
+    k = pytest.importorskip("ergocover.control._kernels.first_order")
     rng = np.random.default_rng(seed)
     x = rng.random((n_steps, n_team + n_parked, ndim))
     centers = rng.random((n_steps if moving else 1, 3, ndim))

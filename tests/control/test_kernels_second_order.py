@@ -262,7 +262,7 @@ def test_numba_second_order_refuses_shapes() -> None:
 def test_compiled_pair_tests_imply_the_filter_has_nothing_to_do(
     seed: int, n_agents: int, ndim: int, spread: float, speed: float
 ) -> None:
-    from ergocover.control import _numba_second_order as kernel
+    from ergocover.control._kernels import second_order as kernel
     from ergocover.control.safety.team import second_order_team_filter
     from ergocover.core._tolerances import PAIR_INFLATE
 

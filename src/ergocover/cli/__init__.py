@@ -1,4 +1,19 @@
-"""The ``ergocover`` command line (typer)."""
+"""The ``ergocover`` command line (typer): ``run``, ``validate``, ``scenarios``, ``plot``,
+``summary`` and ``animate`` here, the studies in :mod:`~ergocover.cli.studies`.
+
+Modules
+-------
+_app
+    The Typer application and the one-message error helpers every command uses.
+studies
+    ``ergocover sweep``, ``ergocover report`` and ``ergocover view``.
+_report
+    The run's one-line report and its warnings, as functions of the summary.
+_files
+    Reading a result folder back and reporting what could not be written.
+_signals
+    What Ctrl-C (SIGINT) and SIGTERM do, phase by phase of a command.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +22,13 @@ import math
 import sys
 import time
 import warnings
-from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any, TypeVar
+from typing import Annotated, Any
 
 import typer
 
 from ergocover.cli import _signals
+from ergocover.cli._app import _fail, _guard, app
 from ergocover.cli._files import (
     FIGURES,
     RESULT_FILES,
@@ -24,33 +39,10 @@ from ergocover.cli._files import (
     write_figures,
 )
 from ergocover.cli._report import report_line, run_warnings
-from ergocover.core.errors import ErgocoverError, UnprovenStepWarning
+from ergocover.control.blocks import kernel_of
+from ergocover.core.errors import UnprovenStepWarning
 
-app = typer.Typer(
-    add_completion=False,
-    no_args_is_help=True,
-    help="Multi-agent ergodic coverage with guaranteed obstacle avoidance.",
-    pretty_exceptions_enable=False,
-)
-# Help texts go through rich markup, where "[video]" or "[default: x]" would be read as tags
-# and vanish: write a literal "[" as "\\[" (see tests/cli/test_cli.py::test_every_help_text).
-# A command's help ends at the "\f" of its docstring: the numpydoc sections after it document
-# the function for readers of the code and stay out of --help.
-
-T = TypeVar("T")
-
-
-def _fail(message: str, code: int = 2) -> None:
-    typer.echo(f"error: {message}", err=True)
-    raise typer.Exit(code)
-
-
-def _guard(fn: Callable[[], T]) -> T:
-    try:
-        return fn()
-    except ErgocoverError as err:
-        _fail(str(err))
-    raise AssertionError("unreachable")
+__all__ = ["app", "main"]
 
 
 class _Progress:
@@ -323,7 +315,7 @@ def run(
     if resume is None:
         # the resolved scenario goes first, so that a checkpoint can always be resumed
         _guard(lambda: sim.save(folder))
-    notice = _CompileNotice(sim, not quiet and getattr(problem.controller, "kernel", "") == "numba")
+    notice = _CompileNotice(sim, not quiet and kernel_of(problem.controller) == "numba")
     try:
         during: dict[str, None] = {}  # each distinct message once, not every repeat
 
@@ -398,7 +390,7 @@ def run(
         typer.echo(info.line())
     s = result.summary
     # the engine that ran ("auto" resolved): the controller's kernel
-    ran_on = getattr(problem.controller, "kernel", None) or "numpy"  # the peers are numpy
+    ran_on = kernel_of(problem.controller)  # the peers are numpy
     if not quiet:
         typer.echo(report_line(s, name, problem.config.dt, ran_on, folder))
         margins = problem.obstacles.margins

@@ -12,7 +12,8 @@ from typing import Annotated, Any
 
 import typer
 
-from ergocover.cli import _fail, _guard, _signals, app
+from ergocover.cli import _signals
+from ergocover.cli._app import _fail, _guard, app
 
 
 class _SweepProgress:

@@ -6,6 +6,9 @@ contract
     :class:`~ergocover.control.contract.Controller` (one call shape for every controller),
     :class:`~ergocover.control.contract.Observation` and the conformance checker
     :func:`~ergocover.control.contract.check_controller`.
+blocks
+    The optional block-stepping protocol (:class:`~ergocover.control.blocks.BlockStepper`) and
+    the typed record an engine hands to it (:class:`~ergocover.control.blocks.BlockRecord`).
 first_order, second_order
     The ergodic laws for velocity- and force-bounded agents (eq. 16-18, 21, 24-25, 29-32).
 avoidance
@@ -17,7 +20,13 @@ dynamics
 safety
     Discrete-time guarantees: obstacles (static, moving, braking), pairs of agents (team) and
     the online guard for measured states.
+peers
+    The peer methods (``hedac``, ``lawnmower``, ``mezic2011``, ``random-walk``) behind the same
+    contract and the same safety layer.
+_kernels
+    The compiled (numba) step kernels, a private backend and the only package that imports
+    numba; loaded lazily (``_kernels.load``).
 
-Compiled kernels (``_numba``) are a private backend. Imports only :mod:`ergocover.core` and
-:mod:`ergocover.geometry`; never pydantic, YAML, matplotlib or the CLI.
+Imports only :mod:`ergocover.core` and :mod:`ergocover.geometry`; never pydantic, YAML,
+matplotlib or the CLI.
 """

@@ -311,7 +311,7 @@ def _half_stencil(k: int) -> list[tuple[int, ...]]:
 
 # ---------------------------------------------------------------- primitives (both backends)
 # Row layout: points in rows (..., n). Numpy passes all agents, (N, n); the compiled backend
-# (ergocover.control._numba) compiles the same functions and passes one agent, (n,). Keep them
+# (ergocover.control._kernels) compiles the same functions and passes one agent, (n,). Keep them
 # to the numpy subset numba compiles (plus the helpers of ergocover.core._linalg).
 
 

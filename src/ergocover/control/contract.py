@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import copy
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Protocol, runtime_checkable
@@ -26,6 +26,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ergocover.control.blocks import check_block_stepper
 from ergocover.core.basis import FourierBasis
 from ergocover.core.errors import ErgocoverError, UnprovenStepWarning, user_stacklevel
 from ergocover.core.metric import ErgodicMetric
@@ -725,6 +726,260 @@ def _rollout(
     return controls, x, v
 
 
+@dataclass(frozen=True)
+class CheckCase:
+    """The start of the checks' rollouts: positions, velocities and the number of steps.
+
+    Parameters
+    ----------
+    x0, v0
+        ``(N, n)`` start positions and velocities.
+    steps
+        Steps of each rollout.
+    """
+
+    x0: FloatArray
+    v0: FloatArray
+    steps: int
+
+
+def check_members(ctrl: Any) -> list[str]:
+    """The protocol's attributes and methods exist.
+
+    Parameters
+    ----------
+    ctrl
+        The controller.
+
+    Returns
+    -------
+    list of str
+        One line per missing member.
+    """
+    problems = [
+        f"missing attribute {name!r}"
+        for name in ("order", "dt", "basis", "metric", "stats", "bound", "phi", "agent_keepout")
+        if not hasattr(ctrl, name)
+    ]
+    methods = ("step", "state", "load_state", "add_agents", "remove_agents", "set_escaping")
+    problems += [
+        f"missing method {name}()"
+        for name in (*methods, "reset")
+        if not callable(getattr(ctrl, name, None))
+    ]
+    return problems
+
+
+def check_attributes(ctrl: Controller) -> list[str]:
+    """``order`` is 1 or 2, ``dt`` and ``bound`` are positive, ``agent_keepout`` is >= 0.
+
+    Parameters
+    ----------
+    ctrl
+        The controller.
+
+    Returns
+    -------
+    list of str
+        One line per problem.
+    """
+    problems = []
+    if ctrl.order not in (1, 2):
+        problems.append(f"order must be 1 or 2, got {ctrl.order!r}")
+    for name in ("dt", "bound"):
+        value = float(getattr(ctrl, name))
+        if not (np.isfinite(value) and value > 0):
+            problems.append(f"{name} must be finite and > 0, got {value!r}")
+    keep = float(ctrl.agent_keepout)
+    if not (np.isfinite(keep) and keep >= 0):
+        problems.append(f"agent_keepout must be finite and >= 0, got {keep!r}")
+    return problems
+
+
+def _control_problems(ctrl: Controller, tag: str, us: list[FloatArray], n: int) -> list[str]:
+    """Shape ``(n, ndim)``, finite, ``|u_j| <= bound``: the first failing step of ``us``."""
+    ndim = ctrl.basis.ndim
+    bound = float(ctrl.bound)
+    for i, u in enumerate(us):
+        if u.shape != (n, ndim):
+            return [f"{tag}: step {i} returned shape {u.shape}, expected {(n, ndim)}"]
+        if not np.all(np.isfinite(u)):
+            return [f"{tag}: step {i} returned a non-finite control"]
+        norm = float(np.sqrt((u * u).sum(axis=1)).max(initial=0.0))
+        if norm > bound + bound * 1e-9:
+            return [f"{tag}: step {i} has |u| = {norm:.17g} > bound {bound:.17g}"]
+    return []
+
+
+def check_positional_refused(ctrl: Controller, case: CheckCase) -> list[str]:
+    """A bare array passed positionally to ``step`` raises ``TypeError`` (it is ambiguous).
+
+    Parameters
+    ----------
+    ctrl
+        The controller (a deep copy is stepped).
+    case
+        The start state.
+
+    Returns
+    -------
+    list of str
+        One line if the array was accepted or failed otherwise.
+    """
+    probe = copy.deepcopy(ctrl)
+    try:
+        probe.step(case.x0)  # type: ignore[arg-type]
+    except TypeError:
+        return []
+    except Exception as err:  # any other failure is a contract violation
+        return [f"a positional array must raise TypeError, got {type(err).__name__}"]
+    return ["a positional array was accepted; step() must take keyword fields"]
+
+
+def check_rollouts(ctrl: Controller, case: CheckCase) -> list[str]:
+    """Controls of a rollout are admissible, ``phi`` is finite and >= 0, and two copies given
+    the same observations return the same controls, bit for bit.
+
+    Parameters
+    ----------
+    ctrl
+        The controller (deep copies are stepped).
+    case
+        The start state.
+
+    Returns
+    -------
+    list of str
+        One line per problem.
+    """
+    a = copy.deepcopy(ctrl)
+    us_a, _, _ = _rollout(a, case.x0, case.v0, case.steps)
+    problems = _control_problems(ctrl, "rollout", us_a, case.x0.shape[0])
+    phi = a.phi
+    if not (np.isfinite(phi) and phi >= 0.0):
+        problems.append(f"phi after {case.steps} steps is {phi!r}, expected finite and >= 0")
+    us_b, _, _ = _rollout(copy.deepcopy(ctrl), case.x0, case.v0, case.steps)
+    if not all(np.array_equal(p, q) for p, q in zip(us_a, us_b)):
+        problems.append("two copies given the same observations returned different controls")
+    return problems
+
+
+def check_round_trip(ctrl: Controller, case: CheckCase) -> list[str]:
+    """``load_state(state())`` on a fresh copy continues exactly as the original.
+
+    Parameters
+    ----------
+    ctrl
+        The controller (deep copies are stepped).
+    case
+        The start state.
+
+    Returns
+    -------
+    list of str
+        One line per problem.
+    """
+    problems = []
+    half = max(1, case.steps // 2)
+    c = copy.deepcopy(ctrl)
+    _, xh, vh = _rollout(c, case.x0, case.v0, half)
+    saved = c.state()
+    if not isinstance(saved, dict) or not all(isinstance(v, np.ndarray) for v in saved.values()):
+        problems.append("state() must return a dict of numpy arrays")
+    rest_c, _, _ = _rollout(c, xh, vh, case.steps - half)
+    d = copy.deepcopy(ctrl)
+    d.load_state(copy.deepcopy(saved))
+    rest_d, _, _ = _rollout(d, xh, vh, case.steps - half)
+    if not all(np.array_equal(p, q) for p, q in zip(rest_c, rest_d)) or d.phi != c.phi:
+        problems.append("load_state(state()) on a fresh copy does not continue exactly")
+    return problems
+
+
+def check_team_changes(ctrl: Controller, case: CheckCase) -> list[str]:
+    """Controls keep the team's shape after ``remove_agents`` and ``add_agents``, and a row
+    more or less without either is refused with ``ValueError`` (:class:`TeamSize`).
+
+    Parameters
+    ----------
+    ctrl
+        The controller (deep copies are stepped).
+    case
+        The start state.
+
+    Returns
+    -------
+    list of str
+        One line per problem.
+    """
+    x0, v0 = case.x0, case.v0
+    e = copy.deepcopy(ctrl)
+    _, xe, ve = _rollout(e, x0, v0, 2)
+    e.remove_agents([0])
+    us_e, xe, ve = _rollout(e, xe[1:], ve[1:], 2)
+    problems = _control_problems(ctrl, "after remove_agents([0])", us_e, x0.shape[0] - 1)
+    e.add_agents(1)
+    xj = np.concatenate([xe, x0[:1]])
+    vj = np.concatenate([ve, np.zeros((1, x0.shape[1]))])
+    us_j, _, _ = _rollout(e, xj, vj, 2)
+    problems += _control_problems(ctrl, "after add_agents(1)", us_j, x0.shape[0])
+    if x0.shape[0] > 1:  # a measurement error, not a smaller team
+        f = copy.deepcopy(ctrl)
+        _rollout(f, x0, v0, 1)
+        try:
+            _rollout(f, x0[1:], v0[1:], 1)
+        except ValueError:
+            pass
+        else:
+            problems.append(
+                "a step with one agent fewer, without remove_agents, was accepted; it "
+                "must raise ValueError (contract.TeamSize)"
+            )
+    return problems
+
+
+def check_block_stepping(ctrl: Controller, case: CheckCase) -> list[str]:
+    """A controller with ``run_block`` implements :class:`~ergocover.control.blocks.BlockStepper`.
+
+    Parameters
+    ----------
+    ctrl
+        The controller.
+    case
+        The start state (unused: the equivalence of blocks and steps is the engine's test).
+
+    Returns
+    -------
+    list of str
+        One line per problem.
+    """
+    del case
+    return check_block_stepper(ctrl)
+
+
+#: The checks of :func:`check_controller` after :func:`check_members` and
+#: :func:`check_attributes`, in order, with the tag a crash of each is reported under.
+CHECKS: tuple[tuple[str, Callable[[Controller, CheckCase], list[str]]], ...] = (
+    ("positional array", check_positional_refused),
+    ("rollout and determinism", check_rollouts),
+    ("load_state(state()) does not continue exactly", check_round_trip),
+    ("team changes", check_team_changes),
+    ("block stepping", check_block_stepping),
+)
+
+
+def _start(
+    ctrl: Controller, observation: Observation | None, n_agents: int, seed: int
+) -> tuple[FloatArray, FloatArray]:
+    """The checks' start state: the observation's, or random free positions at rest."""
+    if observation is None:
+        x0 = _free_positions(ctrl, max(2, n_agents), np.random.default_rng(seed))
+        return x0, np.zeros_like(x0)
+    x0 = np.asarray(observation.positions, dtype=float)
+    if observation.velocities is None:
+        return x0, np.zeros_like(x0)
+    return x0, np.asarray(observation.velocities, dtype=float)
+
+
 def check_controller(
     ctrl: Controller,
     observation: Observation | None = None,
@@ -735,7 +990,9 @@ def check_controller(
 ) -> None:
     """Check that ``ctrl`` satisfies the :class:`Controller` contract.
 
-    The checks run on deep copies; ``ctrl`` itself is not changed. They are:
+    The checks run on deep copies; ``ctrl`` itself is not changed. Each is a small function of
+    this module (``check_*``, composed in :data:`CHECKS`), so that a new requirement is one more
+    function; they are:
 
     * the protocol's attributes and methods exist, and ``order`` is 1 or 2;
     * a bare array passed positionally is refused (it would be ambiguous);
@@ -747,7 +1004,9 @@ def check_controller(
     * after :meth:`~Controller.remove_agents` and :meth:`~Controller.add_agents` the controls
       have the new team's shape and stay bounded;
     * a step with another number of agents, without either, raises ``ValueError``
-      (:class:`TeamSize`): a dropped measurement row is not a smaller team.
+      (:class:`TeamSize`): a dropped measurement row is not a smaller team;
+    * a controller with ``run_block`` implements
+      :class:`~ergocover.control.blocks.BlockStepper` (the engine's block stepping).
 
     Parameters
     ----------
@@ -778,128 +1037,17 @@ def check_controller(
     >>> mu = np.zeros(basis.shape); mu[0, 0] = 1.0
     >>> check_controller(FirstOrderController(basis, mu, u_max=1.0, dt=0.01))
     """
-    problems: list[str] = []
-    for name in ("order", "dt", "basis", "metric", "stats", "bound", "phi", "agent_keepout"):
-        if not hasattr(ctrl, name):
-            problems.append(f"missing attribute {name!r}")
-    for name in (
-        "step",
-        "state",
-        "load_state",
-        "add_agents",
-        "remove_agents",
-        "set_escaping",
-        "reset",
-    ):
-        if not callable(getattr(ctrl, name, None)):
-            problems.append(f"missing method {name}()")
+    problems = check_members(ctrl)
     if problems:
         raise ContractError("; ".join(problems))
-    if ctrl.order not in (1, 2):
-        problems.append(f"order must be 1 or 2, got {ctrl.order!r}")
-    ndim = ctrl.basis.ndim
-    if observation is None:
-        rng = np.random.default_rng(seed)
-        x0 = _free_positions(ctrl, max(2, n_agents), rng)
-        v0 = np.zeros_like(x0)
-    else:
-        x0 = np.asarray(observation.positions, dtype=float)
-        v0 = (
-            np.zeros_like(x0)
-            if observation.velocities is None
-            else np.asarray(observation.velocities, dtype=float)
-        )
-    bound = float(ctrl.bound)
-    tol = bound * 1e-9
-
-    def check_controls(tag: str, us: list[FloatArray], n: int) -> None:
-        for i, u in enumerate(us):
-            if u.shape != (n, ndim):
-                problems.append(f"{tag}: step {i} returned shape {u.shape}, expected {(n, ndim)}")
-                return
-            if not np.all(np.isfinite(u)):
-                problems.append(f"{tag}: step {i} returned a non-finite control")
-                return
-            norm = float(np.sqrt((u * u).sum(axis=1)).max(initial=0.0))
-            if norm > bound + tol:
-                problems.append(f"{tag}: step {i} has |u| = {norm:.17g} > bound {bound:.17g}")
-                return
-
-    # a bare array is refused
-    probe = copy.deepcopy(ctrl)
-    try:
-        probe.step(x0)  # type: ignore[arg-type]
-    except TypeError:
-        pass
-    except Exception as err:  # any other failure is a contract violation
-        problems.append(f"a positional array must raise TypeError, got {type(err).__name__}")
-    else:
-        problems.append("a positional array was accepted; step() must take keyword fields")
-
-    def rollouts() -> None:
-        a = copy.deepcopy(ctrl)
-        us_a, _, _ = _rollout(a, x0, v0, steps)
-        check_controls("rollout", us_a, x0.shape[0])
-        phi = a.phi
-        if not (np.isfinite(phi) and phi >= 0.0):
-            problems.append(f"phi after {steps} steps is {phi!r}, expected finite and >= 0")
-        b = copy.deepcopy(ctrl)
-        us_b, _, _ = _rollout(b, x0, v0, steps)
-        if not all(np.array_equal(p, q) for p, q in zip(us_a, us_b)):
-            problems.append("two copies given the same observations returned different controls")
-
-    def round_trip() -> None:
-        # half a rollout, state -> fresh copy, the other half
-        half = max(1, steps // 2)
-        c = copy.deepcopy(ctrl)
-        _, xh, vh = _rollout(c, x0, v0, half)
-        saved = c.state()
-        if not isinstance(saved, dict) or not all(
-            isinstance(v, np.ndarray) for v in saved.values()
-        ):
-            problems.append("state() must return a dict of numpy arrays")
-        rest_c, _, _ = _rollout(c, xh, vh, steps - half)
-        d = copy.deepcopy(ctrl)
-        d.load_state(copy.deepcopy(saved))
-        rest_d, _, _ = _rollout(d, xh, vh, steps - half)
-        if not all(np.array_equal(p, q) for p, q in zip(rest_c, rest_d)) or d.phi != c.phi:
-            problems.append("load_state(state()) on a fresh copy does not continue exactly")
-
-    def team_changes() -> None:
-        e = copy.deepcopy(ctrl)
-        _, xe, ve = _rollout(e, x0, v0, 2)
-        e.remove_agents([0])
-        us_e, xe, ve = _rollout(e, xe[1:], ve[1:], 2)
-        check_controls("after remove_agents([0])", us_e, x0.shape[0] - 1)
-        e.add_agents(1)
-        xj = np.concatenate([xe, x0[:1]])
-        vj = np.concatenate([ve, np.zeros((1, ndim))])
-        us_j, _, _ = _rollout(e, xj, vj, 2)
-        check_controls("after add_agents(1)", us_j, x0.shape[0])
-        # a row more or less without add_agents/remove_agents: a measurement error, refused
-        if x0.shape[0] > 1:
-            f = copy.deepcopy(ctrl)
-            _rollout(f, x0, v0, 1)
-            try:
-                _rollout(f, x0[1:], v0[1:], 1)
-            except ValueError:
-                pass
-            else:
-                problems.append(
-                    "a step with one agent fewer, without remove_agents, was accepted; it "
-                    "must raise ValueError (contract.TeamSize)"
-                )
-
-    for tag, check in (
-        ("rollout and determinism", rollouts),
-        ("load_state(state()) does not continue exactly", round_trip),
-        ("team changes", team_changes),
-    ):
+    problems = check_attributes(ctrl)
+    x0, v0 = _start(ctrl, observation, n_agents, seed)
+    case = CheckCase(x0, v0, steps)
+    for tag, check in CHECKS:
         try:
-            check()
+            problems += check(ctrl, case)
         except Exception as err:  # a crash is a failed check, reported with the others
             problems.append(f"{tag}: raised {type(err).__name__}: {err}")
-
     if problems:
         raise ContractError(
             f"{type(ctrl).__name__} fails the controller contract:\n  - " + "\n  - ".join(problems)

@@ -27,6 +27,7 @@ from ergocover.control.avoidance import (
     unit_direction,
 )
 from ergocover.control.avoidance import ergodic_direction as ergodic_direction
+from ergocover.control.blocks import BlockRecord
 from ergocover.control.contract import (
     ControllerStats,
     Observation,
@@ -244,7 +245,7 @@ class FirstOrderController:
         counted in ``stats.margin_exits``). See :mod:`~ergocover.control.safety.guard`.
     kernel
         ``"numpy"`` (default) or ``"numba"``: the compiled step of
-        :mod:`ergocover.control._numba` (the ``fast`` extra). Both compute the same law; they
+        :mod:`ergocover.control._kernels` (the ``fast`` extra). Both compute the same law; they
         agree per step to rounding. The compiled step knows circles only.
     shapes
         Obstacles of other shapes and occupancy maps
@@ -1228,12 +1229,13 @@ class FirstOrderController:
         """Whether :meth:`run_block` can take steps: the compiled kernel, circles only."""
         return self.blocks and self.kernel == "numba" and self.shapes is None
 
-    def run_block(self, x: FloatArray, steps: int, rec: dict[str, Any]) -> tuple[int, int]:
+    def run_block(self, x: FloatArray, steps: int, rec: BlockRecord) -> tuple[int, int]:
         """Take up to ``steps`` steps inside compiled code, recording them (engines only).
 
         The engine's fast path for first-order agents among static circles with every agent
         active: whole blocks of steps, with their records and safety bookkeeping, run in one
-        compiled call (:func:`~ergocover.control._numba._block`), so Python is entered once
+        compiled call
+        (:func:`~ergocover.control._kernels.first_order._block`), so Python is entered once
         per block. Each step is exactly the step :meth:`step` would take, because the block
         stops *before* any step where the per-step path would do more than the compiled
         kernel, the compiled guard steering agents out of a keep-out margin, and the compiled
@@ -1249,7 +1251,7 @@ class FirstOrderController:
             Most steps to take.
         rec
             The engine's record buffers and counters (see
-            :meth:`~ergocover.control._numba.NumbaStep.run_block`).
+            :meth:`~ergocover.control._kernels.first_order.NumbaStep.run_block`).
 
         Returns
         -------
@@ -1258,7 +1260,7 @@ class FirstOrderController:
         """
         esc = self.escaping
         if not self.runs_blocks or (esc is not None and esc.any()):
-            return 0, int(rec["k"])
+            return 0, int(rec.k)
         self._team.check(x.shape[0])
         obs = self.obstacles
         assert obs is not None
@@ -1425,17 +1427,10 @@ _WAVES = 8
 
 
 def _import_numba_kernel() -> Any:
-    """:mod:`ergocover.control._numba`, imported on first use (numba is optional)."""
-    try:
-        from ergocover.control import _numba as kernels_numba
-    except ImportError as err:
-        if err.name is not None and err.name.split(".")[0] == "numba":
-            raise ConfigurationError(
-                "the 'numba' step kernel needs numba, a dependency of ergocover that is not "
-                "importable here; install it with `pip install numba`, or use the 'numpy' kernel"
-            ) from None
-        raise
-    return kernels_numba
+    """:mod:`ergocover.control._kernels.first_order`, imported on first use."""
+    from ergocover.control import _kernels
+
+    return _kernels.load("first_order")
 
 
 def obstacle_static(centers: FloatArray, geo: _Geometry) -> bool:

@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ergocover.control.avoidance import ergodic_direction
+from ergocover.control.blocks import BlockRecord
 from ergocover.control.contract import (
     ControllerStats,
     Observation,
@@ -202,7 +203,7 @@ class SecondOrderController:
         ``shape_offsets`` and ``shape_velocities`` to :meth:`step`.
     kernel
         ``"numpy"`` (default) or ``"numba"``: the compiled step of
-        :mod:`ergocover.control._numba_second_order` for circles (the law, the tracking and
+        :mod:`ergocover.control._kernels.second_order` for circles (the law, the tracking and
         the braking filter in one call; the guard's interventions, the escape fan and the pair
         filter's work stay numpy). Both agree per step to rounding.
     blocks
@@ -352,13 +353,14 @@ class SecondOrderController:
         return metric.phi()
 
     def _compiled_phi(self) -> Any:
-        """The compiled phi with its buffers (:class:`~ergocover.control._numba.CompiledPhi`),
+        """The compiled phi with its buffers
+        (:class:`~ergocover.control._kernels.first_order.CompiledPhi`),
         built once: the property and the blocks record the same bits."""
         fn = self._phi_numba
         if fn is None:
-            from ergocover.control import _numba
+            from ergocover.control import _kernels
 
-            fn = self._phi_numba = _numba.CompiledPhi(self.basis.lambdas)
+            fn = self._phi_numba = _kernels.load("first_order").CompiledPhi(self.basis.lambdas)
         return fn
 
     def reset(self) -> None:
@@ -1117,12 +1119,12 @@ class SecondOrderController:
         """Whether :meth:`run_block` can take steps: the compiled kernel, circles only."""
         return self.blocks and self.kernel == "numba" and self.shapes is None
 
-    def run_block(self, x: FloatArray, steps: int, rec: dict[str, Any]) -> tuple[int, int]:
+    def run_block(self, x: FloatArray, steps: int, rec: BlockRecord) -> tuple[int, int]:
         """Take up to ``steps`` steps among circles inside compiled code (engines only).
 
         The engine's fast path with every agent active: whole blocks of steps, with their
         records, run in one compiled call
-        (:func:`~ergocover.control._numba_second_order.run_block`), so Python is entered once
+        (:func:`~ergocover.control._kernels.second_order.run_block`), so Python is entered once
         per block. Each step is exactly the step :meth:`step` would take: the block stops
         *before* any step where the per-step path would do more than the compiled step (an
         agent in a keep-out margin, inside, outside the box or above the speed cap, a pair
@@ -1136,10 +1138,10 @@ class SecondOrderController:
         steps
             Most steps to take.
         rec
-            The engine's record buffers and counters, with the velocities ``rec["v"]``
+            The engine's record buffers and counters, with the velocities ``rec.v``
             (C-contiguous, advanced in place) and, among moving obstacles, their centres and
             velocities over the block (see
-            :func:`~ergocover.control._numba_second_order.run_block`).
+            :func:`~ergocover.control._kernels.second_order.run_block`).
 
         Returns
         -------
@@ -1147,17 +1149,18 @@ class SecondOrderController:
             Steps taken (0: take the next one with :meth:`step`) and the next record index.
         """
         if not self.runs_blocks:
-            return 0, int(rec["k"])
-        v = rec["v"]
+            return 0, int(rec.k)
+        v = rec.v
         self._team.check(x.shape[0])
         kernel = _import_kernel()
         obs = self.obstacles
         assert obs is not None
         buf, use_avoid, p_state, tracked = self._kernel_state(x, obs)
         fn = self._compiled_phi()
-        moving = "c_now" in rec and bool(self.avoidance)
+        moving = rec.c_now is not None and bool(self.avoidance)
         if moving:
-            rec["c_speeds"] = np.array([self._obstacle_speeds(w) for w in rec["c_vel"]])
+            assert rec.c_vel is not None  # given with the centres
+            rec.c_speeds = np.array([self._obstacle_speeds(w) for w in rec.c_vel])
         geometry = self._kernel_geometry(obs.centers, obs, None)
         v_cap = float(self.scaling.v_max)
         total = np.zeros(5, dtype=np.int64)
@@ -1499,15 +1502,10 @@ class SecondOrderController:
 
 
 def _import_kernel() -> Any:
-    """:mod:`ergocover.control._numba_second_order`, imported on first use (numba is optional)."""
-    try:
-        from ergocover.control import _numba_second_order
-    except ImportError as err:
-        raise ConfigurationError(
-            "the 'numba' step kernel needs numba, a dependency of ergocover that is not "
-            "importable here; install it with `pip install numba`, or use the 'numpy' kernel"
-        ) from err
-    return _numba_second_order
+    """:mod:`ergocover.control._kernels.second_order`, imported on first use."""
+    from ergocover.control import _kernels
+
+    return _kernels.load("second_order")
 
 
 def default_speed_cap(

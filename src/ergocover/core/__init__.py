@@ -13,6 +13,9 @@ densities
     Target densities and their coefficients ``mu_k`` by a DCT-II (eq. 5, 33).
 errors
     The package's exception types (every user-caused error is an ``ErgocoverError``).
+_linalg, _tolerances
+    Small array helpers and the named numerical tolerances, shared by the numpy primitives
+    and the compiled kernels (private).
 
 This layer imports only numpy and scipy.
 """

@@ -2,7 +2,7 @@
 
 The primitives (bumps, fields, the safety filter, the spectral sums, ...) are plain functions
 over numpy arrays. Numpy runs them on batches: points in rows ``(..., n)``, one row per agent or
-pair. The compiled backend (:mod:`ergocover.control._numba`) compiles the *same* functions and
+pair. The compiled backend (:mod:`ergocover.control._kernels`) compiles the *same* functions and
 calls them on one agent or pair at a time, where a row is a vector ``(n,)`` and every per-row
 quantity is a scalar. Numba lacks a few numpy features those functions need (reductions with
 ``axis``, ``[..., None]`` on scalars), and compiles ``where`` slowly; the helpers below are the

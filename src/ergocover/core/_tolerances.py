@@ -1,7 +1,7 @@
 """The numerical tolerances of ergocover, in one place.
 
 Every tolerance a numerical primitive uses is named here, with the reason for its value. The
-primitives of both backends (numpy, and the compiled one of :mod:`ergocover.control._numba`) read
+primitives of both backends (numpy, and the compiled one of :mod:`ergocover.control._kernels`) read
 these names, so the two can never disagree on a threshold. Changing a value changes results:
 each one is part of the numbers the paper scenarios reproduce bit for bit.
 """

@@ -216,7 +216,7 @@ def phi_value(
 ) -> float:
     """``sum_k Lambda_k (S_k / A - mu_k)^2`` (eq. 2) for ``agent_time`` ``A > 0``.
 
-    A primitive of both backends: the compiled one (:mod:`ergocover.control._numba`) compiles
+    A primitive of both backends: the compiled one (:mod:`ergocover.control._kernels`) compiles
     this same function.
 
     Parameters

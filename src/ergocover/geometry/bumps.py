@@ -60,7 +60,7 @@ def bump_table(inner: ArrayLike, outer: ArrayLike) -> FloatArray:
 
 # ---------------------------------------------------------------- primitives (both backends)
 # The functions below are elementwise: numpy calls them on arrays of distances, the compiled
-# backend (ergocover.control._numba) compiles them and calls them on one distance and one
+# backend (ergocover.control._kernels) compiles them and calls them on one distance and one
 # column of the table at a time. Keep them to the numpy subset numba compiles.
 
 

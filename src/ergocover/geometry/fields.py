@@ -26,7 +26,7 @@ FloatArray = NDArray[np.float64]
 # The *_components functions take component-first arrays: r[i] is the i-th coordinate of every
 # relative position, shape (n, ...). Per-point quantities (p^T r, |r|^2, ...) then broadcast over
 # the components by themselves. Numpy passes (n, P) arrays of pairs (contiguous rows: every
-# operation runs along the pairs); the compiled backend (ergocover.control._numba) compiles the
+# operation runs along the pairs); the compiled backend (ergocover.control._kernels) compiles the
 # same functions and passes one pair, (n,), where every per-point quantity is a scalar. Keep
 # them to the numpy subset numba compiles.
 

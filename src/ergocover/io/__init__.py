@@ -14,4 +14,11 @@ build
     A validated scenario turned into a :class:`~ergocover.sim.problem.Problem`.
 density_files, saved
     Density images and grids; reading back saved results' scenarios.
+world, map_files
+    The world beyond circles (shaped obstacles, the occupancy map and its frame); reading
+    ROS ``map_server`` YAML with a PGM or PNG image, and ``.npy`` grids.
+methods
+    Which controller runs a problem: ``ergodic`` (ours) or one of the peer methods.
+sweep, study
+    Sweep files (axes, random worlds) expanded into runs; running them on Dask, resumably.
 """

@@ -108,11 +108,12 @@ def resolve_engine(requested: str, shaped: bool = False) -> tuple[str, str | Non
         return requested, None
     if shaped:
         return "numpy", None
-    try:
-        import ergocover.control._numba  # noqa: F401  (imports numba)
-    except ImportError as err:  # absent, or incompatible with this numpy
+    from ergocover.control import _kernels
+
+    reason = _kernels.unavailable()  # numba absent, or incompatible with this numpy
+    if reason is not None:
         return "numpy", (
-            f"note: numba is not usable ({err}); running the numpy engine, 5-30x slower "
+            f"note: numba is not usable ({reason}); running the numpy engine, 5-30x slower "
             "(pip install numba, or set simulation.engine: numpy to silence this)"
         )
     return "numba", None

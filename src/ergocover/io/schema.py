@@ -695,8 +695,13 @@ class AvoidanceSpec(_Model):
         return self.options().checked_keepout
 
     def options(self) -> AvoidanceOptions:
-        """The controllers' :class:`~ergocover.control.avoidance.AvoidanceOptions` of this
-        section (where the keep-out distance is formed)."""
+        """The controllers' options of this section (where the keep-out distance is formed).
+
+        Returns
+        -------
+        AvoidanceOptions
+            The same settings, as :class:`~ergocover.control.avoidance.AvoidanceOptions`.
+        """
         return AvoidanceOptions(
             bump=self.bump,
             inter_agent=self.inter_agent,

@@ -13,4 +13,10 @@ results
     :class:`~ergocover.sim.results.Result` and its files (written atomically).
 summary
     :class:`~ergocover.sim.summary.Summary`, the typed figures of ``summary.json``.
+records
+    Recorded arrays that stream: a window of records in memory, the rest in a store.
+coverage
+    Sensor-footprint coverage of a run: the share of the free area seen so far, ``t_cov``.
+memory
+    How much memory a run needs, and how much the machine has, checked before it starts.
 """

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 
 from ergocover._version import __version__
 from ergocover.control.avoidance import agent_pairs
+from ergocover.control.blocks import BlockRecord, BlockStepper, kernel_of
 from ergocover.control.contract import (
     ControllerStats,
     Observation,
@@ -214,7 +215,7 @@ class Simulation:
         self.ctrl = problem.controller
         # the compiled engine keeps its safety bookkeeping in compiled code too (the same
         # checks, the same numbers to rounding); the numpy engine stays numpy
-        self._kernel = _compiled_kernel() if getattr(self.ctrl, "kernel", None) == "numba" else None
+        self._kernel = _compiled_kernel() if kernel_of(self.ctrl) == "numba" else None
         # whether the dynamics has a velocity state of its own (recorded, speed-checked)
         self.second = problem.dynamics.has_velocity
         self.every = cfg.record_every
@@ -545,25 +546,26 @@ class Simulation:
         blocks = (
             n_sh == 0
             and isinstance(dyn, DoubleIntegrator if second else SingleIntegrator)
-            and bool(getattr(ctrl, "runs_blocks", False))
+            and isinstance(ctrl, BlockStepper)
+            and ctrl.runs_blocks
         )
-        rec: dict[str, Any] = {
-            "every": every,
-            "n_steps": n_steps,
-            "cap": cap,
-            "u_sum": self.u_sum,
-            "r_t": r_t,
-            "r_pos": r_pos,
-            "r_ctl": r_ctl,
-            "r_phi": r_phi,
-            "bx": bx,
-            "bu": bu,
-            "brec": brec,
-            "r_vel": r_vel,
-            "bv": bv,
-            "r_cen": r_cen,
-            "bc": bc,
-        }
+        rec = BlockRecord(
+            every=every,
+            n_steps=n_steps,
+            cap=cap,
+            u_sum=self.u_sum,
+            r_t=r_t,
+            r_pos=r_pos,
+            r_ctl=r_ctl,
+            r_phi=r_phi,
+            r_vel=r_vel,
+            r_cen=r_cen,
+            bx=bx,
+            bu=bu,
+            bv=bv,
+            bc=bc,
+            brec=brec,
+        )
         retry, backoff = 0, 1
         t_start = time.perf_counter()
         try:
@@ -587,23 +589,24 @@ class Simulation:
                         limit = min(limit, progress_every - i % progress_every)
                     if checkpoint is not None and checkpoint_every:
                         limit = min(limit, checkpoint_every - i % checkpoint_every)
-                    rec.update(done=i, k=self.k, base=buf.base, j0=self._nbuf)
+                    rec.start(i, self.k, buf.base, self._nbuf)
                     x = self.x if self.x.flags.c_contiguous else np.ascontiguousarray(self.x)
                     if second:
                         v = self.v if self.v.flags.c_contiguous else np.ascontiguousarray(self.v)
-                        rec["v"] = v
+                        rec.v = v
                     taken = 0
                     k_next = self.k
                     if limit > 0 and moving:
                         # the obstacles' centres over the block, as the per-step path takes them
                         assert motion is not None
                         times = [(i + j) * dt for j in range(limit)]
-                        rec["c_now"] = np.array([motion.centers(tj) for tj in times])
-                        rec["c_next"] = np.array([motion.centers(tj + dt) for tj in times])
+                        rec.c_now = np.array([motion.centers(tj) for tj in times])
+                        rec.c_next = np.array([motion.centers(tj + dt) for tj in times])
                         if second:  # and their velocities, for the braking filter
-                            rec["c_vel"] = np.array([motion.velocities(tj) for tj in times])
+                            rec.c_vel = np.array([motion.velocities(tj) for tj in times])
                     if limit > 0:
-                        taken, k_next = ctrl.run_block(x, limit, rec)  # type: ignore[attr-defined]
+                        assert isinstance(ctrl, BlockStepper)
+                        taken, k_next = ctrl.run_block(x, limit, rec)
                     if taken and "agent_active" in buf.rows:
                         buf.rows["agent_active"][self.k - buf.base : k_next - buf.base] = True
                     if taken:
@@ -1315,17 +1318,12 @@ class Simulation:
 
 
 def _compiled_kernel() -> Any:
-    """The compiled kernels (:mod:`ergocover.control._numba`), or ``None`` without numba."""
+    """The compiled kernels (:mod:`ergocover.control._kernels`), or ``None`` without numba."""
     global _KERNEL
     if _KERNEL is None:
-        try:
-            from ergocover.control import _numba
-        except ImportError as err:
-            if err.name is None or err.name.split(".")[0] != "numba":
-                raise
-            _KERNEL = False
-        else:
-            _KERNEL = _numba
+        from ergocover.control import _kernels
+
+        _KERNEL = False if _kernels.unavailable() else _kernels.load("first_order")
     return _KERNEL or None
 
 
@@ -1349,7 +1347,8 @@ def closest_pair(
     upper
         The domain's upper corner (sizes the grid).
     compiled
-        Search on the compiled kernel's grid (:func:`ergocover.control._numba.closest_pair`,
+        Search on the compiled kernel's grid
+        (:func:`ergocover.control._kernels.first_order.closest_pair`,
         the same numbers) when numba imports.
 
     Returns

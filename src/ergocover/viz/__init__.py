@@ -1,4 +1,18 @@
-"""Figures and animations of results (matplotlib, imported inside the functions).
+"""Figures, animations and pages of results (matplotlib, imported inside the functions).
+
+Modules
+-------
+figures
+    Trajectory snapshots (figures 3, 4, 7, 9) and phi(t) (figures 5, 6, 8, 10).
+animation
+    ``animation.mp4`` (H.264) or ``animation.gif``.
+style, shapes
+    What the figures and the animation share (colours, obstacles, the background); shaped
+    obstacles and maps (outlines, keep-out curves, the map image).
+view, report
+    ``view.html`` (one run, interactive) and ``report.html`` (a sweep), self-contained pages.
+_svg
+    A very small SVG chart kit for those pages (no plotting library, no network).
 
 Importing this package registers :data:`PLOTTER` with :mod:`ergocover.sim.results`, which is
 how :meth:`Result.plot_metric <ergocover.sim.results.Result.plot_metric>`,

@@ -12,4 +12,8 @@ team
     Pairs of agents: reciprocal shortening (first order), pairwise braking (second order).
 guard
     Measured states a controller cannot keep safe raise ``UnsafeStateError`` (or recover).
+shapes
+    The same guarantees against obstacles of any shape and occupancy maps, both orders.
+_fan
+    The fan of escape directions among moving obstacles, and how a candidate is chosen from it.
 """

@@ -63,7 +63,7 @@ def braking_distance(speed: ArrayLike, f_max: float, dt: float) -> FloatArray:
 def braking_length(speed: Any, f_max: float, dt: float) -> Any:
     """:func:`braking_distance` on a float or an array, without conversion (both backends).
 
-    The compiled second-order step (:mod:`ergocover.control._numba_second_order`) compiles
+    The compiled second-order step (:mod:`ergocover.control._kernels.second_order`) compiles
     this function for one agent's speed.
 
     Parameters

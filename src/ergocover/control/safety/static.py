@@ -66,7 +66,7 @@ class FilterResult:
 
 # ---------------------------------------------------------------- primitives (both backends)
 # Row layout: points in rows (..., n), obstacles along the axis before the components. Numpy
-# passes a batch of agents, (B, n) and (B, M, n); the compiled backend (ergocover.control._numba)
+# passes a batch of agents, (B, n) and (B, M, n); the compiled backend (ergocover.control._kernels)
 # compiles the same functions and passes one agent, (n,) and (M, n). Keep them to the numpy
 # subset numba compiles (plus the helpers of ergocover.core._linalg).
 

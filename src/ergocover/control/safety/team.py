@@ -147,7 +147,8 @@ def _all_pairs(n_points: int) -> tuple[IntArray, IntArray]:
 def pairs_are_apart(positions: FloatArray, controls: FloatArray, dt: float, keep: float) -> bool:
     """Whether the pair filter has nothing to do: every pair at least ``keep + 2 max |u| dt``.
 
-    The numpy twin of the compiled test (:func:`ergocover.control._numba.pairs_are_apart`)
+    The numpy twin of the compiled test
+    (:func:`ergocover.control._kernels.first_order.pairs_are_apart`)
     for small teams (up to :data:`_DENSE` agents: every pair at once). Such a pair cannot be a
     candidate of :func:`first_order_team_filter`, so skipping the filter changes nothing.
 

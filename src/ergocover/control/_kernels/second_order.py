@@ -5,7 +5,8 @@ One call computes, for a measured state that needs none of the guard's intervent
 filter:
 
 * the harmonic sums (eq. 5, 16) with the first-order kernel's tables and products
-  (:func:`~ergocover.control._numba.tables`, :func:`~ergocover.control._numba.spectral2`);
+  (:func:`~ergocover.control._kernels.first_order.tables`,
+  :func:`~ergocover.control._kernels.first_order.spectral2`);
 * the force of eq. 21 with its deterministic fallback;
 * the band test, the frozen orientations ``p_j`` and the tracking law of eq. 30 with the speed
   scaling of eq. 31 (the unit field is the primitive both backends compile,
@@ -46,7 +47,9 @@ import numpy as np
 from numba.extending import register_jitable
 from numpy.typing import NDArray
 
-from ergocover.control import _numba, avoidance
+from ergocover.control import avoidance
+from ergocover.control._kernels import first_order as _numba
+from ergocover.control.blocks import BlockRecord
 from ergocover.control.safety import braking, static
 from ergocover.core import _tolerances
 from ergocover.geometry import fields
@@ -891,7 +894,7 @@ def run_block(
     max_request: float,
     pair_keep: float,
     total: NDArray[np.int64],
-    rec: dict[str, Any],
+    rec: BlockRecord,
 ) -> tuple[int, int]:
     """Up to ``steps`` steps in compiled code, with their records (see ``_block``).
 
@@ -907,7 +910,7 @@ def run_block(
         The controller's :class:`~ergocover.core.metric.ErgodicMetric`; its sums, agent-time
         and time advance in place.
     phi
-        The controller's :class:`~ergocover.control._numba.CompiledPhi` (its buffers).
+        The controller's :class:`~ergocover.control._kernels.first_order.CompiledPhi` (its buffers).
     params, geometry
         As for :func:`step` (static circles: the velocities and speeds are zeros).
     p_state, tracked
@@ -935,12 +938,12 @@ def run_block(
     m = buf.modes
     clock = np.array([metric.agent_time, metric.time])
     buf.request[0] = max_request
-    moving = bool(_moving) and "c_now" in rec
+    moving = bool(_moving) and rec.c_now is not None
     none3 = np.zeros((1, centers.shape[0], n))
-    c_now = rec["c_now"] if moving else none3
-    c_vel = rec["c_vel"] if moving else none3
-    c_speeds = rec["c_speeds"] if moving else np.zeros((1, centers.shape[0]))
-    c_next = rec["c_next"] if moving else none3
+    c_now = rec.c_now if moving else none3
+    c_vel = rec.c_vel if moving else none3
+    c_speeds = rec.c_speeds if moving else np.zeros((1, centers.shape[0]))
+    c_next = rec.c_next if moving else none3
     done, k = _block(
         x,
         v,
@@ -985,30 +988,30 @@ def run_block(
         buf.request,
         total,
         pair_keep,
-        rec["every"],
-        rec["done"],
-        rec["n_steps"],
-        rec["k"],
-        rec["base"],
-        rec["cap"],
-        rec["u_sum"],
-        rec["r_t"],
-        rec["r_pos"],
-        rec["r_vel"],
-        rec["r_ctl"],
-        rec["r_phi"],
-        rec["bx"],
-        rec["bu"],
-        rec["bv"],
-        rec["brec"],
-        rec["j0"],
+        rec.every,
+        rec.done,
+        rec.n_steps,
+        rec.k,
+        rec.base,
+        rec.cap,
+        rec.u_sum,
+        rec.r_t,
+        rec.r_pos,
+        rec.r_vel,
+        rec.r_ctl,
+        rec.r_phi,
+        rec.bx,
+        rec.bu,
+        rec.bv,
+        rec.brec,
+        rec.j0,
         moving,
         c_now,
         c_vel,
         c_speeds,
         c_next,
-        rec.get("r_cen", none3),
-        rec.get("bc", none3),
+        rec.r_cen,
+        rec.bc,
         np.empty_like(buf.tmp),
         np.empty((n_agents, n)),
         np.empty(n_agents, dtype=np.int64),

@@ -52,6 +52,7 @@ from numpy.typing import NDArray
 
 from ergocover.control import avoidance
 from ergocover.control.avoidance import AvoidanceOptions
+from ergocover.control.blocks import BlockRecord
 from ergocover.control.safety import static, team
 from ergocover.core import _linalg, _tolerances
 from ergocover.core.basis import FourierBasis
@@ -1473,7 +1474,7 @@ class NumbaStep:
         pair_keep: float,
         total: NDArray[np.int64],
         pair_stats: NDArray[np.int64],
-        rec: dict[str, Any],
+        rec: BlockRecord,
     ) -> tuple[int, int]:
         """Up to ``steps`` steps in compiled code, with their records (see ``_block``).
 
@@ -1523,10 +1524,10 @@ class NumbaStep:
         m = self.modes
         clock = np.array([metric.agent_time, metric.time])
         u = np.empty((self.n_agents, self.ndim))
-        moving = "c_now" in rec
+        moving = rec.c_now is not None
         none3 = np.empty((1, centers.shape[0], self.ndim))
-        c_now = rec["c_now"] if moving else none3
-        c_next = rec["c_next"] if moving else none3
+        c_now = rec.c_now if moving else none3
+        c_next = rec.c_next if moving else none3
         traj_save = np.empty((m, metric.trajectory_sum.size // m)) if moving else self.tmp
         done, k = _block(
             x,
@@ -1574,26 +1575,26 @@ class NumbaStep:
             int(team._ROUNDS),
             np.ones(self.n_agents),
             pair_stats,
-            rec["every"],
-            rec["done"],
-            rec["n_steps"],
-            rec["k"],
-            rec["base"],
-            rec["cap"],
-            rec["u_sum"],
-            rec["r_t"],
-            rec["r_pos"],
-            rec["r_ctl"],
-            rec["r_phi"],
-            rec["bx"],
-            rec["bu"],
-            rec["brec"],
-            rec["j0"],
+            rec.every,
+            rec.done,
+            rec.n_steps,
+            rec.k,
+            rec.base,
+            rec.cap,
+            rec.u_sum,
+            rec.r_t,
+            rec.r_pos,
+            rec.r_ctl,
+            rec.r_phi,
+            rec.bx,
+            rec.bu,
+            rec.brec,
+            rec.j0,
             moving,
             c_now,
             c_next,
-            rec.get("r_cen", none3),
-            rec.get("bc", none3),
+            rec.r_cen,
+            rec.bc,
             np.empty((self.n_agents, self.ndim)),
             traj_save,
         )
