@@ -69,7 +69,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stored {len(got)} arrays in {STORE}")
         return 0
     ref = np.load(STORE)
-    bad = [k for k in got if k not in ref.files or not np.array_equal(ref[k], got[k])]
+    bad = [
+        k for k in got if k not in ref.files or not np.array_equal(ref[k], got[k], equal_nan=True)
+    ]
     for k in bad:
         print(f"{k}: differs from the stored arrays")
     print("bit for bit:", "OK" if not bad else f"{len(bad)} of {len(got)} differ")

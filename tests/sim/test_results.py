@@ -288,6 +288,14 @@ def test_sim_reaches_viz_and_io_only_through_the_registry() -> None:
                 names = [node.module]
             for name in names:
                 assert not name.startswith(("ergocover.viz", "ergocover.io.saved")), module
+    # the registry is the one allowed late binding of the math layers: one import_module call
+    late = [
+        (m.name, line)
+        for m in sim_dir.glob("*.py")
+        for line in m.read_text().splitlines()
+        if "importlib.import_module(" in line
+    ]
+    assert [name for name, _ in late] == ["results.py"], late
     code = (
         "import sys, numpy as np\n"
         "from ergocover.sim.results import Result\n"

@@ -127,8 +127,7 @@ class ErgodicMetric:
         dt
             Step length.
         """
-        self.agent_time += n_agents * dt
-        self.time += dt
+        self.agent_time, self.time = advance_clock(self.agent_time, self.time, n_agents * dt, dt)
 
     def S(self) -> FloatArray:
         """``S_k = A(t) (c_k - mu_k)`` (eq. 8 with ``A = N t``).
@@ -205,6 +204,32 @@ class ErgodicMetric:
         self.time = float(state["time"])  # type: ignore[arg-type]
         if "mu" in state:
             self.set_target(np.asarray(state["mu"]))
+
+
+def advance_clock(
+    agent_time: float, time: float, agent_step: float, dt: float
+) -> tuple[float, float]:
+    """The metric's clock after one step: ``(A + N dt, t + dt)``.
+
+    A primitive of both backends: :meth:`ErgodicMetric.tick` calls it, and the compiled block
+    loops (:mod:`ergocover.control._kernels`) compile this same function, so the clock moves
+    in one place.
+
+    Parameters
+    ----------
+    agent_time, time
+        The agent-time ``A`` and the time ``t`` before the step.
+    agent_step
+        ``N dt``: the agent-time one step of the active team adds.
+    dt
+        The step.
+
+    Returns
+    -------
+    tuple
+        ``(A, t)`` after the step.
+    """
+    return agent_time + agent_step, time + dt
 
 
 def phi_value(

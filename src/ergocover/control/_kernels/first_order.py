@@ -56,6 +56,7 @@ from ergocover.control.blocks import BlockRecord
 from ergocover.control.safety import static, team
 from ergocover.core import _linalg, _tolerances
 from ergocover.core.basis import FourierBasis
+from ergocover.core.metric import advance_clock
 from ergocover.geometry import bumps, fields
 
 FloatArray = NDArray[np.float64]
@@ -314,6 +315,7 @@ PRIMITIVES = (
     static.clip_to_bound,
     static.first_contact,
     static.filter_near,
+    advance_clock,
 )
 for _fn in PRIMITIVES:
     register_jitable(_fn)
@@ -1726,7 +1728,7 @@ def _block_entry(token: int):
                 break
             if moving:
                 traj_save[:, :] = traj
-            step_time = agent_time + n_dt
+            step_time, step_clock = advance_clock(agent_time, time, n_dt, dt)
             _step(
                 x,
                 omega1,
@@ -1792,8 +1794,7 @@ def _block_entry(token: int):
                         for i in range(ndim):
                             u[j, i] = u[j, i] * scale[j]
             # the step is taken: its time and counts
-            agent_time = step_time
-            time = time + dt
+            agent_time, time = step_time, step_clock
             for c in range(total.shape[0]):
                 total[c] += counts[c]
             exits[0] += steered

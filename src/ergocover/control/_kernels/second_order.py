@@ -52,6 +52,7 @@ from ergocover.control._kernels import first_order as _numba
 from ergocover.control.blocks import BlockRecord
 from ergocover.control.safety import braking, static
 from ergocover.core import _tolerances
+from ergocover.core.metric import advance_clock
 from ergocover.geometry import fields
 
 register_jitable(braking.braking_length)
@@ -831,8 +832,7 @@ def _block_entry(token: int):
                 tracked[:] = tracked_save
                 request[0] = request_was
                 break
-            agent_time = agent_time + n_dt
-            time = time + dt
+            agent_time, time = advance_clock(agent_time, time, n_dt, dt)
             for c in range(total.shape[0]):
                 total[c] += counts[c]
             for j in range(n_agents):
