@@ -12,7 +12,7 @@ EXTRAS := dev,video,fast,sweep
 CONSTRAINTS := constraints/ci.txt
 PIP_VERSION := 26.3.1
 
-.PHONY: demo test test-slow lint layers bench constraints clean
+.PHONY: demo test test-long test-slow lint layers bench constraints clean
 
 $(BIN)/python:
 	@echo "creating the virtual environment $(VENV)"
@@ -27,8 +27,12 @@ $(STAMP): pyproject.toml $(CONSTRAINTS) | $(BIN)/python
 demo: $(STAMP)
 	$(BIN)/ergocover run paper-fig3 --force
 
+# the README's test command: everything but the long runs (marker `long`, run by test-long)
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not long"
+
+test-long: $(STAMP)
+	$(BIN)/python -m pytest -q -m long
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q --slow

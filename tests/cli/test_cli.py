@@ -25,6 +25,7 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.long
 def test_run_writes_every_file(tmp_path: Path) -> None:
     r = run_cli("run", "paper-fig3", "--set", "simulation.duration=0.2", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

@@ -21,6 +21,7 @@ def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.long
 def test_sweep_report_view_round_trip(tmp_path: Path) -> None:
     r = run_cli("sweep", "tiny", "--out", "s", "--workers", "0", "--keep-results", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
@@ -88,6 +89,7 @@ def test_a_bad_sweep_file_names_the_field(tmp_path: Path) -> None:
     assert "compare-100" in r.stdout and "tiny" in r.stdout
 
 
+@pytest.mark.long
 def test_an_interrupted_sweep_keeps_its_runs_and_resumes(tmp_path: Path) -> None:
     import signal
     import time
@@ -140,6 +142,7 @@ def test_help_shows_the_defaults(command: str, tmp_path: Path) -> None:
     assert " ." not in text.replace("..", "")
 
 
+@pytest.mark.long
 def test_a_sweep_folder_holds_one_sweep(tmp_path: Path) -> None:
     (tmp_path / "other.yaml").write_text(
         "base: paper-fig3\nset: {simulation.duration: 0.02}\naxes: {agents.u_max: [4.0, 5.0]}\n"

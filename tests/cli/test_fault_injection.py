@@ -347,6 +347,7 @@ def _kill_campaign(
     return totals
 
 
+@pytest.mark.long
 def test_kills_leave_no_torn_file(templates: dict[str, Any]) -> None:
     totals = _kill_campaign(templates, FAST_KILLS, seed=14)
     assert totals["kills"] == FAST_KILLS and totals["files checked"] > 0

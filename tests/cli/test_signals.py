@@ -49,6 +49,7 @@ def _wait_running(out: Path, proc: subprocess.Popen[str]) -> None:
     time.sleep(0.3)
 
 
+@pytest.mark.long
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_stops_cleanly_and_resume_is_exact(tmp_path: Path, sig: signal.Signals) -> None:
     out = tmp_path / "run"

@@ -58,7 +58,7 @@ def second_order() -> SecondOrderController:
     "make",
     [
         pytest.param(first_order, id="first-order-numpy"),
-        pytest.param(lambda: first_order("numba"), id="first-order-numba"),
+        pytest.param(lambda: first_order("numba"), id="first-order-numba", marks=pytest.mark.long),
         pytest.param(second_order, id="second-order"),
         pytest.param(
             lambda: FirstOrderController(BASIS, MU, u_max=2.0, dt=1e-3, avoidance=None),
@@ -77,6 +77,7 @@ def test_every_controller_passes_the_contract(make: Callable[[], Controller]) ->
     assert all(np.array_equal(before[k], after[k]) for k in before)
 
 
+@pytest.mark.long
 def test_contract_is_checked_on_a_built_scenario_controller() -> None:
     problem = build_problem(load_scenario("paper-fig7", ["simulation.duration=0.05"]))
     check_controller(problem.controller, steps=10)

@@ -447,6 +447,7 @@ def test_compiled_closest_pair_is_the_numpy_one_bit_for_bit(
     assert numpy_answer[0] == pytest.approx(d.min(), rel=1e-12)
 
 
+@pytest.mark.long
 def test_compiled_directions_of_a_team_with_vanishing_rows() -> None:
     # the rare branches of the batch primitives (B_j = 0, V* = 0) as the kernel compiles them
     import numba

@@ -114,6 +114,7 @@ def test_numba_second_order_3d() -> None:
     assert a.stats.tracking > 0
 
 
+@pytest.mark.long
 def test_numba_second_order_among_moving_obstacles() -> None:
     # obstacles sweep through the team: the braking filter acts, and agents for which
     # neither the proposal, the blend nor braking is clear take the numpy escape fan

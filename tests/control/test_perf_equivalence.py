@@ -137,7 +137,14 @@ CONFIGS = [
     pytest.param(2, 12, AvoidanceOptions(inter_agent=False), 6, id="2d-avoid"),
     pytest.param(2, 12, None, 6, id="2d-baseline"),
     pytest.param(2, 10, AvoidanceOptions(bump="cubic"), 80, id="2d-80-agents-grid"),
-    pytest.param(2, 20, AvoidanceOptions(bump="exponential"), 200, id="2d-200-agents-split"),
+    pytest.param(
+        2,
+        20,
+        AvoidanceOptions(bump="exponential"),
+        200,
+        id="2d-200-agents-split",
+        marks=pytest.mark.long,
+    ),
     pytest.param(3, 6, AvoidanceOptions(), 5, id="3d-avoid-inter"),
     pytest.param(
         3, 6, AvoidanceOptions(bump="quadratic", safety_filter=False), 5, id="3d-nofilter"

@@ -232,6 +232,7 @@ def test_a_ball_shape_blends_like_the_circle() -> None:
         x = x + ua * 0.004
 
 
+@pytest.mark.long
 def test_second_order_guard_tests_braking_into_a_shape() -> None:
     """A measured state whose full braking runs into a polygon raises, naming it; the same
     speed away from it, or one that stops short, is accepted; and accepted random states near

@@ -98,6 +98,7 @@ def _assert_same(a: Simulation, b: Simulation) -> None:
     assert sa == sb
 
 
+@pytest.mark.long
 @pytest.mark.parametrize(("name", "overrides"), CASES, ids=IDS)
 def test_blocks_equal_one_step_at_a_time(name: str, overrides: list[str]) -> None:
     fast = _run(_problem(name, overrides, True))
@@ -271,6 +272,7 @@ SECOND_ORDER = [
 ]
 
 
+@pytest.mark.long
 @pytest.mark.parametrize(
     ("name", "overrides"),
     SECOND_ORDER,

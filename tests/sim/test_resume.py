@@ -166,6 +166,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.long
 def test_resume_refuses_options_that_would_be_ignored(tmp_path: Path) -> None:
     _checkpointed(tmp_path / "run")
     before = {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir()}

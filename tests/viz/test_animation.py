@@ -227,6 +227,7 @@ def test_snapshot_of_moving_obstacles() -> None:
         plt.close(fig)
 
 
+@pytest.mark.long
 def test_cli_animate_and_run_animate(tmp_path: Path) -> None:
     r = run_cli(
         "run", "paper-fig3", "--set", "simulation.duration=0.2", "--animate", "-q", cwd=tmp_path

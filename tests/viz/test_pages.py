@@ -103,6 +103,7 @@ def test_report_has_every_figure_and_no_js_error(browser: Any, sweep_dir: Path) 
     assert all(u.startswith("file://") for u in requests), requests
 
 
+@pytest.mark.long
 def test_view_controls_move_the_agents(browser: Any, sweep_dir: Path, tmp_path: Path) -> None:
     path = write_view(sweep_dir, tmp_path / "view.html", run="1")
     page, errors, requests = _open(browser, path)

@@ -957,6 +957,7 @@ def test_swarm_scenarios_are_safe(name: str, engine: str) -> None:
         assert res.summary["pair_filter_acted"] > 0  # the swarm is dense enough to need it
 
 
+@pytest.mark.long
 @pytest.mark.parametrize(
     ("name", "seed", "engine"),
     [("paper-dynamic", 3, "numba"), ("dynamic-random", 1, "numpy")],
