@@ -13,6 +13,9 @@ _files
     Reading a result folder back and reporting what could not be written.
 _signals
     What Ctrl-C (SIGINT) and SIGTERM do, phase by phase of a command.
+_warm
+    The first run's compile of the numba kernels, in a child process (progress; Ctrl-C acts
+    at once).
 """
 
 from __future__ import annotations
@@ -95,6 +98,14 @@ class _CompileNotice:
 
     def cancel(self) -> None:
         self.timer.cancel()
+
+
+def _compile_first(problem: Any, quiet: bool) -> None:
+    """Compile the numba kernels in a child process when they are not cached (cli/_warm.py)."""
+    if kernel_of(problem.controller) == "numba":
+        from ergocover.cli._warm import compile_first
+
+        compile_first(problem, show=not quiet)
 
 
 def _check_memory(problem: Any) -> None:
@@ -279,6 +290,7 @@ def run(
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             problem, sim = _resume(folder)
+        _compile_first(problem, quiet)
     else:
         overrides = list(set_ or [])
         if record_every is not None:
@@ -287,6 +299,7 @@ def run(
         _check_memory(problem)
         folder = out if out is not None else Path("out") / Path(problem.scenario.name).stem
         _check_disk(problem, folder)
+        _compile_first(problem, quiet)  # before anything is written: Ctrl-C leaves nothing
         created = not folder.exists()
         try:
             _guard(lambda: prepare_output_dir(folder, force))

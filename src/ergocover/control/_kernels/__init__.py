@@ -18,7 +18,9 @@ loads them through :func:`load` (one error message when numba is missing) or ask
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from types import ModuleType
+from typing import Any
 
 from ergocover.core.errors import ConfigurationError
 
@@ -88,3 +90,70 @@ def unavailable() -> str | None:
     except ImportError as err:
         return str(err)
     return None
+
+
+def compiled_on_disk(kind: str = "first_order") -> bool:
+    """Whether numba's cache holds this machine's build of the block loop of ``kind``.
+
+    A cheap look at the cache index (no compile, no load), used to decide whether a run has to
+    compile first (:mod:`ergocover.cli._warm` then compiles in a child process, so that Ctrl-C
+    acts at once and progress can be shown). ``False`` when in doubt: the caller then compiles,
+    which is right, only slower to interrupt.
+
+    Parameters
+    ----------
+    kind
+        ``"first_order"`` or ``"second_order"``.
+
+    Returns
+    -------
+    bool
+        ``True`` if an index entry for this machine and these sources exists.
+    """
+    try:
+        block = load(kind)._block
+        cache = block._cache
+        codegen = block.targetctx.codegen()
+        index = cache._cache_file._load_index()
+        return any(cache._index_key(key[0], codegen) == key for key in index)
+    except Exception:  # numba's private cache API moved, or no cache: say "not compiled"
+        return False
+
+
+def watch_compiles(
+    on_start: Callable[[str], None], on_end: Callable[[str, float], None]
+) -> Callable[[], None]:
+    """Call ``on_start(name)`` and ``on_end(name, seconds)`` around every numba compile.
+
+    Parameters
+    ----------
+    on_start, on_end
+        Called with the compiled function's qualified name (and, at the end, its seconds,
+        nested compiles included).
+
+    Returns
+    -------
+    callable
+        Stops watching.
+    """
+    import time
+
+    from numba.core import event
+
+    started: dict[int, float] = {}
+
+    def name(ev: Any) -> str:
+        return str(ev.data["dispatcher"].py_func.__qualname__).replace(".<locals>", "")
+
+    class _Listener(event.Listener):
+        def on_start(self, ev: Any) -> None:
+            started[id(ev.data["dispatcher"])] = time.perf_counter()
+            on_start(name(ev))
+
+        def on_end(self, ev: Any) -> None:
+            t0 = started.pop(id(ev.data["dispatcher"]), time.perf_counter())
+            on_end(name(ev), time.perf_counter() - t0)
+
+    listener = _Listener()
+    event.register("numba:compile", listener)  # type: ignore[no-untyped-call]
+    return lambda: event.unregister("numba:compile", listener)  # type: ignore[no-untyped-call]
