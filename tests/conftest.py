@@ -8,8 +8,13 @@ import matplotlib
 import pytest
 from hypothesis import settings
 
+from ergocover.control import _kernels
+
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the kernels compile as the command line compiles them (NUMBA_OPT=1 unless set): the suite
+# tests the code that `ergocover run` runs, and a fresh machine compiles it 3-4 times faster
+_kernels.prefer_fast_compile()
 
 # HYPOTHESIS_PROFILE=ci (set by .ci/run): the same examples on every run, so that a CI result
 # is reproducible; the default profile draws new examples each run, to keep finding cases.

@@ -596,6 +596,9 @@ def main() -> None:
     of the machine (no memory, a file that cannot be written) into one message.
     """
     _signals.install()
+    from ergocover.control import _kernels
+
+    _kernels.prefer_fast_compile()  # before anything compiles
     if sys.argv[1:2] == ["run"]:  # until the command says more
         _signals.on_interrupt("interrupted before the run started; nothing written")
     try:

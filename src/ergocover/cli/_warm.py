@@ -156,6 +156,8 @@ def _child() -> int:
     from ergocover.control import _kernels
     from ergocover.sim.engine import Simulation, StopFlag
 
+    _kernels.prefer_fast_compile()  # as the parent (cli.main), so the cache holds the same
+
     def say(*words: object) -> None:
         print(*words, flush=True)
 

@@ -18,6 +18,8 @@ loads them through :func:`load` (one error message when numba is missing) or ask
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Callable
 from types import ModuleType
 from typing import Any
@@ -32,6 +34,30 @@ NUMBA_MISSING = (
 )
 
 _KINDS = ("first_order", "second_order")
+
+#: LLVM optimisation level of the command line's compiles (``NUMBA_OPT``; numba's default is
+#: 3). Level 1 compiles paper-fig3's kernels 3-4 times faster (tools/compile_profile.py) and
+#: gives the same positions bit for bit (tools/reference_positions.py --check) at the same
+#: speed per step (benchmarks case 1).
+COMMAND_OPT = "1"
+
+
+def prefer_fast_compile() -> None:
+    """Compile at :data:`COMMAND_OPT` unless ``NUMBA_OPT`` is set: for processes the command
+    line owns (``ergocover``, its compile child, the test suite), before numba compiles.
+
+    Library code does not call this: a program that imports ergocover keeps numba's level for
+    its own functions unless it sets ``NUMBA_OPT`` itself.
+    """
+    if "NUMBA_OPT" in os.environ:
+        return
+    os.environ["NUMBA_OPT"] = COMMAND_OPT
+    if sys.modules.get("numba") is not None:  # numba read its settings at import: again
+        try:
+            from numba.core import config
+        except ImportError:  # a numba that does not import: nothing will compile
+            return
+        config.reload_config()  # type: ignore[no-untyped-call]
 
 
 def _import(kind: str) -> ModuleType:
