@@ -27,12 +27,14 @@ $(STAMP): pyproject.toml $(CONSTRAINTS) | $(BIN)/python
 demo: $(STAMP)
 	$(BIN)/ergocover run paper-fig3 --force
 
-# the README's test command: everything but the long runs (marker `long`, run by test-long)
+# the README's test command: everything but the long runs (marker `long`, run by test-long),
+# on every core (pytest-xdist; JOBS=1 for one process)
+JOBS ?= auto
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not long"
+	$(BIN)/python -m pytest -q -n $(JOBS) -m "not long"
 
 test-long: $(STAMP)
-	$(BIN)/python -m pytest -q -m long
+	$(BIN)/python -m pytest -q -n $(JOBS) -m long
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q --slow

@@ -627,6 +627,59 @@ def case8(quick: bool) -> list[Result]:
     ]
 
 
+# ---------------------------------------------------------------------------- case 9
+def _cold_env(cache: str) -> dict[str, str]:
+    # an empty numba cache: the command starts as on a machine that never compiled
+    return {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONUNBUFFERED": "1"}
+
+
+def _first_step(scenario: str) -> float:
+    """Seconds from the command's start to the end of its first step, with an empty cache."""
+    with tempfile.TemporaryDirectory() as tmp:
+        dt = _prepare(scenario, []).scenario.simulation.dt
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "ergocover", "run", scenario, "--no-plots", "-q", "--out",
+             f"{tmp}/run", "--set", f"simulation.duration={dt}"],
+            env=_cold_env(f"{tmp}/cache"), check=True, capture_output=True,
+        )  # fmt: skip
+        return time.perf_counter() - t0
+
+
+def _ctrl_c_delay(scenario: str, after: float) -> float:
+    """Seconds from a SIGINT sent ``after`` s into the first run's compile to the exit."""
+    import signal
+
+    with tempfile.TemporaryDirectory() as tmp:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "ergocover", "run", scenario, "--no-plots", "--out",
+             f"{tmp}/run"],
+            env=_cold_env(f"{tmp}/cache"), stderr=subprocess.PIPE, stdout=subprocess.DEVNULL,
+            text=True,
+        )  # fmt: skip
+        assert proc.stderr is not None
+        while "compiling the numba kernels" not in proc.stderr.readline():
+            pass
+        time.sleep(after)
+        t0 = time.perf_counter()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate()
+        return time.perf_counter() - t0
+
+
+def case9(quick: bool) -> list[Result]:
+    """The first run on a machine: an empty numba cache, to the first step; Ctrl-C meanwhile."""
+    if not _numba_available():
+        return [{"case": "9", "name": "first run", "skipped": "numba kernel n/a"}]
+    out: list[Result] = []
+    for scenario in ("paper-fig3",) if quick else ("paper-fig3", "paper-fig7"):
+        first = stats([_first_step(scenario)])
+        out.append(_entry("9", f"{scenario} first run to its first step", "s", first, target=30.0))
+    delays = [_ctrl_c_delay("paper-fig3", after) for after in ((2.0,) if quick else (2.0, 10.0))]
+    out.append(_entry("9", "Ctrl-C while compiling, to the exit", "s", stats(delays), target=1.0))
+    return out
+
+
 CASES: dict[str, Callable[[bool], list[Result]]] = {
     "1": case1,
     "2": case2,
@@ -635,4 +688,5 @@ CASES: dict[str, Callable[[bool], list[Result]]] = {
     "5": case5,
     "6": case6,
     "8": case8,
+    "9": case9,
 }

@@ -114,7 +114,9 @@ def test_random_2d_worlds_with_mixed_shapes_are_safe(order: str, seed: int) -> N
     _check_safe(simulate(problem), problem)
 
 
-@pytest.mark.parametrize("order", ["first-order", "second-order"])
+@pytest.mark.parametrize(
+    "order", ["first-order", pytest.param("second-order", marks=pytest.mark.long)]
+)
 @given(seed=st.integers(0, 10_000))
 @settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 def test_random_3d_worlds_with_boxes_ellipsoids_spheres_are_safe(order: str, seed: int) -> None:

@@ -107,6 +107,7 @@ def test_the_same_table_on_an_in_process_client(
     assert read_rows(tmp_path, CURVES_FILE) == read_rows(reference[1], CURVES_FILE)
 
 
+@pytest.mark.long
 def test_the_same_table_on_a_local_cluster(
     reference: tuple[list[dict[str, Any]], Path], tmp_path: Path
 ) -> None:

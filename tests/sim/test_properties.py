@@ -104,13 +104,24 @@ def _arrays_equal(a: Any, b: Any) -> None:
         np.testing.assert_array_equal(b.arrays()[key], value, err_msg=key)
 
 
-@settings(
-    max_examples=300 if SLOW else 30,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
-)
+_HEALTH = [HealthCheck.too_slow, HealthCheck.filter_too_much]
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=_HEALTH)
 @given(scenarios())
 def test_whole_method_properties(data: dict[str, Any]) -> None:
+    _check_whole_method(data)
+
+
+@pytest.mark.long
+@settings(max_examples=300 if SLOW else 30, deadline=None, suppress_health_check=_HEALTH)
+@given(scenarios())
+def test_whole_method_properties_deep(data: dict[str, Any]) -> None:
+    _check_whole_method(data)
+
+
+def _check_whole_method(data: dict[str, Any]) -> None:
+    """The properties of the module docstring for one drawn scenario."""
     COUNTER["tried"] += 1
     try:
         s = scenario_from_dict(data)

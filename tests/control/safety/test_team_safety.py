@@ -567,6 +567,7 @@ def test_random_team_scenarios_are_safe_deep(data: dict[str, Any]) -> None:
     check_random_scenario(data)
 
 
+@pytest.mark.long
 def test_known_case_a_slide_towards_a_partner_outside_the_proposals_reach() -> None:
     # found by the deep run: the slide of agent 55 turned its proposal and sped it up, towards
     # agent 13, whose pair the candidate search (sized by the proposals' reach) had left out;
