@@ -161,7 +161,7 @@ def test_moving_obstacles_and_agent_events(tmp_path: Path) -> None:
     active = res.agent_active
     assert active is not None
     scene = _Scene(res, trail=0.2, size=400)
-    assert len(scene.ax.images) == 1  # the density background
+    assert not scene.ax.images and scene.colorbar is None  # a uniform target is not drawn
     # the phi(t) panel is beside the domain, so it cannot hide the obstacle at (0.8, 0.8)
     assert not overlaps(scene.inset, scene.ax, scene.canvas)
     for i in (0, 20, 40, 70, 100):

@@ -40,10 +40,11 @@ def test_snapshot_contents() -> None:
     assert len(circles) == 4
     assert sorted(round(c.get_radius(), 3) for c in circles) == [0.05, 0.05, 0.08, 0.1]
     assert len(ax.lines) == 4  # one trajectory per agent
-    assert len(ax.images) == 1  # the grey low-density box
+    assert len(ax.images) == 1  # the target density, with its zero-density box
     img = ax.images[0].get_array()
     assert img is not None
-    assert int(np.ma.count(img)) > 0
+    box = img[75:85, 55:85]  # (rows: y, columns: x) inside [0.49, 0.89] x [0.69, 0.89]
+    assert np.all(box == 0.0) and img[20, 10] > 1.0  # 1 is the mean, so outside it is above
     assert ax.get_xlim() == (0.0, 1.0) and ax.get_ylim() == (0.0, 1.0)
     plt.close(fig)
     assert snapshot_indices(res) == [0, 100, 200]
@@ -97,7 +98,7 @@ def test_no_phantom_obstacles_in_snapshots_or_frames() -> None:
     assert filled is not None and filled.min() == 1.0
     fig, ax = plt.subplots(figsize=(4, 4), dpi=100)
     panel = draw_snapshot(ax, res, 100)
-    assert panel.low_density is None and not ax.images  # no grey blob anywhere
+    assert panel.density is None and not ax.images  # uniform: no image, no blob anywhere
     # where the obstacle started (it is at (0.8, 0.2) now): white, no grey blob
     for y in (0.235, 0.165):  # off the faint path line of the obstacle, inside the old hole
         assert np.all(_pixel(fig, ax, 0.2, y) >= 250), y
@@ -108,7 +109,7 @@ def test_no_phantom_obstacles_in_snapshots_or_frames() -> None:
     drawn = plot_snapshots(dyn, pyplot=False)
     for row in drawn.panels:
         for p in row:
-            assert p.low_density is None and not p.ax.images
+            assert p.density is None and not p.ax.images
             for m, c in enumerate(p.obstacles):  # the obstacles where they are at that time
                 np.testing.assert_allclose(c.center, dyn.obstacle_centers[p.index, m])
     # animation frames: the old hole shows the plain background colour
@@ -181,11 +182,11 @@ def test_legend_colours_and_names(tmp_path: Path) -> None:
     assert _labels(drawn.legend) == [
         "obstacle",
         "keep-out (radius + margin)",
-        "low-density region",
         "agent trail",
         "start",
         "agent now",
     ]
+    assert drawn.colorbar is not None  # the density (and its zero box) has a colour bar
     events = plot_snapshots(synthetic(), pyplot=False)
     assert {"obstacle path", "failed agent"} <= set(_labels(events.legend))
     assert "keep-out (radius + margin)" not in _labels(events.legend)  # no margins known

@@ -179,6 +179,7 @@ class _Layout:
     legend: Rect  # the legend's box
     legend_columns: int
     scale: float  # frame size relative to 640 x 640 (<= 1): fonts shrink with it
+    colorbar: Rect | None = None  # the target density's colour bar (2-D), under the legend
 
 
 def _layout(width: int, height: int, lengths: tuple[float, ...]) -> _Layout:
@@ -210,6 +211,8 @@ def _layout(width: int, height: int, lengths: tuple[float, ...]) -> _Layout:
         col_x = left + dw + gap
         legend_h = max(stamp_y - 34.0 * k - top + dh, 1.0)
         legend = (col_x / w, (top - dh) / h, (w - col_x - 4.0 * k) / w, legend_h / h)
+        bar_x, bar_w = col_x + 10.0 * k, w - col_x - 24.0 * k  # ticks below, label above
+        bar = (bar_x / w, (top - dh + 16.0 * k) / h, bar_w / w, 7.0 * k / h)
         return _Layout(
             panels,
             (x0 / w, (phi_top - ph) / h, pw / w, ph / h),
@@ -218,6 +221,7 @@ def _layout(width: int, height: int, lengths: tuple[float, ...]) -> _Layout:
             legend,
             1,
             k,
+            bar,
         )
     lx, ly, lz = lengths
     strip, row_gap, cell_title = 46.0 * k, 52.0 * k, 16.0 * k
@@ -267,6 +271,7 @@ class _Panel:
         self.circles: list[Any] = []
         self.rings: list[Any] = []
         margins = result.obstacle_margins
+        self.margins = margins
         for m, r in enumerate(result.obstacle_radii):
             c = style.obstacle_patch(self.centers[0, m], float(r), zorder=2)
             ax.add_patch(c)
@@ -310,10 +315,8 @@ class _Scene:
 
     def __init__(self, result: Result, trail: float, size: int) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.colors import to_rgba
         from matplotlib.figure import Figure
-        from matplotlib.patches import Patch
-        from matplotlib.ticker import NullFormatter
+        from matplotlib.ticker import MaxNLocator, NullFormatter
 
         self.result = result
         self.trail = float(trail)
@@ -354,19 +357,15 @@ class _Scene:
         self.ax = main.ax  # the x-y panel
         self.circles, self.trails, self.agents = main.circles, main.trails, main.agents
 
-        grid = style.background_density(result)
-        if grid is not None:
-            main.ax.imshow(
-                grid.T,
-                origin="lower",
-                extent=(lo[0], lo[0] + lx, lo[1], lo[1] + ly),
-                cmap="Greens",
-                vmin=0.0,
-                vmax=2.5 * float(grid.max()) if grid.max() > 0 else 1.0,
-                alpha=0.5,
-                interpolation="bilinear",
-                zorder=0,
-            )
+        # the target density (not drawn if uniform) and its colour bar under the legend
+        self.density: Any = style.add_density(main.ax, result, zorder=0)
+        self.colorbar: Any = None
+        if self.density is not None and layout.colorbar is not None:
+            cax = fig.add_axes(layout.colorbar)
+            self.colorbar = fig.colorbar(self.density, cax=cax, orientation="horizontal")
+            self.colorbar.ax.tick_params(labelsize=6 * fs, length=2, pad=1)
+            self.colorbar.locator = MaxNLocator(4)
+            cax.set_title(style.DENSITY_LABEL, fontsize=7 * fs, pad=2)
 
         self.active = result.agent_active
         self.was_active = (
@@ -378,7 +377,6 @@ class _Scene:
             margins=any(p.rings or p.shapes for p in self.panels),
             map_cells=self.panels[0].world is not None and self.panels[0].world.grid is not None,
             obstacles=any(p.circles or p.shapes for p in self.panels),
-            low_density=False,
             # the red x only where the run has samples inside (the baseline without avoidance)
             inside=_has_inside(result, self.panels[0].world is not None),
             obstacle_paths=False,
@@ -388,8 +386,6 @@ class _Scene:
             trail_label=f"trail (last {self.trail:g} s)",
             inside_label="agent inside an obstacle",
         )
-        if grid is not None:
-            handles.insert(1, Patch(facecolor=to_rgba("#74c476", 0.5), label="target density"))
         fig.legend(
             handles=handles,
             loc="upper center" if layout.legend_columns == 1 else "center",
@@ -494,7 +490,7 @@ class _Scene:
             for m, c in enumerate(p.circles):
                 c.center = (float(p.centers[i, m, 0]), float(p.centers[i, m, 1]))
             rings = iter(p.rings)
-            margins = res.obstacle_margins
+            margins = p.margins
             for m in range(len(p.circles)):
                 if margins is not None and margins[m] > 0:
                     next(rings).center = (float(p.centers[i, m, 0]), float(p.centers[i, m, 1]))

@@ -12,14 +12,15 @@ What is drawn, and why:
   themselves (polygons, rectangles, ellipses; boxes and ellipsoids in 3-D) with their keep-out
   curve dashed, and a map's blocked cells as a grey image (:mod:`ergocover.viz.shapes`); the
   axes are in the result's frame (a map's);
-* the low-density region (grey) of the target as if no obstacle were there (the stored density
-  grid is masked where the obstacles *started*; drawing it as it is would show phantom
-  obstacles where moving ones began);
+* the target density (light to darker green, with a colour bar; 1 is its mean) as if no
+  obstacle were there (the stored density grid is masked where the obstacles *started*;
+  drawing it as it is would show phantom obstacles where moving ones began); a uniform target
+  is not drawn;
 * agent trails, a square at each start and a disk at the current position, a grey cross for an
   agent that failed; one distinct colour per agent;
 * every recorded sample inside an obstacle as a red ``x`` (the point of figure 4);
 * 3-D runs as three labelled projections (x-y, x-z, y-z) and a 3-D view;
-* a legend, and a red note in the title of a partial run.
+* a legend of what is drawn, and a red note in the title of a partial run.
 
 matplotlib is imported inside the functions, so importing this module stays cheap.
 """
@@ -63,8 +64,8 @@ class PanelArtists:
     starts, ends, failed, inside
         Scatter collections: start squares, current positions of active agents, crosses of
         failed agents, red ``x`` of samples inside obstacles (``None`` when empty).
-    low_density
-        The grey low-density image, or ``None``.
+    density
+        The target density image, or ``None`` (a uniform target, or a 3-D panel).
     shapes
         Faces and dashed keep-out curves of the shaped obstacles (polygons, ellipses, boxes).
     map_image
@@ -83,7 +84,7 @@ class PanelArtists:
     ends: Any = None
     failed: Any = None
     inside: Any = None
-    low_density: Any = None
+    density: Any = None
     shapes: list[Any] = field(default_factory=list)
     map_image: Any = None
 
@@ -102,12 +103,15 @@ class SnapshotArtists:
         The legend.
     title
         The figure title (its text ends with the partial-run note if the run is partial).
+    colorbar
+        The colour bar of the target density, or ``None`` when no panel draws it.
     """
 
     figure: Any
     panels: list[list[PanelArtists]]
     legend: Any
     title: Any
+    colorbar: Any = None
 
 
 @dataclass
@@ -211,7 +215,6 @@ def draw_snapshot(
         Every artist drawn.
     """
     from matplotlib.collections import PatchCollection
-    from matplotlib.colors import ListedColormap
 
     domain = result.require_domain()
     i, j = projection
@@ -220,18 +223,7 @@ def draw_snapshot(
     panel = PanelArtists(ax=ax, index=index, t=float(result.t[index]), projection=projection)
     colors = style.agent_colors(result.positions.shape[1])
     if result.ndim == 2:
-        grid = style.background_density(result)
-        if grid is not None:
-            low = style.low_density_mask(grid)
-            if low.any():
-                panel.low_density = ax.imshow(
-                    np.ma.masked_where(~low.T, np.ones_like(grid.T)),
-                    origin="lower",
-                    extent=(lo[0], lo[0] + lengths[0], lo[1], lo[1] + lengths[1]),
-                    cmap=ListedColormap([style.LOW_DENSITY_GREY]),
-                    interpolation="nearest",
-                    zorder=0,
-                )
+        panel.density = style.add_density(ax, result, zorder=0)
     centers = result.obstacle_centers[index]
     past = result.obstacle_centers[: index + 1]
     radii = result.obstacle_radii
@@ -367,7 +359,6 @@ def _legend_for(panels: Sequence[PanelArtists]) -> list[Any]:
         margins=any(p.keepout is not None or p.shapes for p in panels),
         map_cells=any(p.map_image is not None for p in panels),
         obstacles=any(p.obstacles or p.shapes for p in panels),
-        low_density=any(p.low_density is not None for p in panels),
         inside=any(p.inside is not None for p in panels),
         obstacle_paths=any(p.obstacle_paths for p in panels),
         failed=any(p.failed is not None for p in panels),
@@ -476,7 +467,16 @@ def plot_snapshots(
             handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8
         )
     heading = fig.suptitle(text, **look)
-    return SnapshotArtists(figure=fig, panels=panels, legend=legend, title=heading)
+    colorbar = None
+    image = next((p.density for p in flat if p.density is not None), None)
+    if image is not None:
+        colorbar = fig.colorbar(
+            image, ax=list(grid.ravel()), shrink=0.65, fraction=0.04, pad=0.02, aspect=22
+        )
+        colorbar.set_label(style.DENSITY_LABEL)
+    return SnapshotArtists(
+        figure=fig, panels=panels, legend=legend, title=heading, colorbar=colorbar
+    )
 
 
 def plot_metric(result: Result, ax: Any = None, *, pyplot: bool = True) -> MetricArtists:

@@ -1,5 +1,6 @@
-"""What the figures and the animation share: colours, the obstacle drawing, the background
-density, the legend, titles, samples inside obstacles and agent events.
+"""What the figures and the animation share: colours, the obstacle drawing, the target density
+(image and colour bar), the legend, titles,
+samples inside obstacles and agent events.
 
 matplotlib is imported inside the functions, so importing this module stays cheap.
 """
@@ -19,7 +20,6 @@ FloatArray = NDArray[np.float64]
 OBSTACLE_FACE = (0.85, 0.1, 0.1, 0.55)  # translucent, so paths crossing an obstacle show
 OBSTACLE_EDGE = (0.55, 0.0, 0.0, 1.0)
 INSIDE_COLOR = (0.8, 0.0, 0.0, 1.0)
-LOW_DENSITY_GREY = "0.82"
 AXIS_NAMES = "xyz"
 PROJECTIONS = ((0, 1), (0, 2), (1, 2))  # x-y, x-z, y-z
 PARTIAL_RED = "#c00000"
@@ -102,9 +102,10 @@ def background_density(result: Result) -> FloatArray | None:
 
     ``density_grid`` is sampled at ``t = 0``, with the target masked (eq. 33) inside the
     obstacles where they *started*. Drawn as it is, a moving obstacle leaves a phantom hole
-    where it began. The cells inside any obstacle at ``t = 0`` take the value of the nearest
-    cell outside, which gives the target as if no obstacle were there; the figures draw the
-    obstacles where they are on top of it.
+    where it began. The cells inside any obstacle at ``t = 0`` (circles, and the zero cells
+    inside shapes and a map's blocked cells) take the value of the nearest cell outside, which
+    gives the target as if no obstacle were there; the figures draw the obstacles where they
+    are on top of it.
 
     Parameters
     ----------
@@ -121,15 +122,22 @@ def background_density(result: Result) -> FloatArray | None:
     if grid is None or grid.ndim != 2 or domain is None or domain.ndim != 2:
         return None
     grid = np.asarray(grid, dtype=np.float64)
-    radii = result.obstacle_radii
-    if radii.size == 0:
-        return grid
     axes = domain.cell_centres(grid.shape)
     mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)  # (G0, G1, 2)
     half_cell = 0.5 * float(np.hypot(*(np.asarray(domain.lengths) / grid.shape)))
-    c0 = result.obstacle_centers[0, :, :2] - np.asarray(frame_lower(result))
-    d2 = ((mesh[:, :, None, :] - c0[None, None, :, :]) ** 2).sum(axis=-1)
-    hole = np.any(d2 < (radii + half_cell) ** 2, axis=-1)
+    hole = np.zeros(grid.shape, dtype=bool)
+    radii = result.obstacle_radii
+    if radii.size:
+        c0 = result.obstacle_centers[0, :, :2] - np.asarray(frame_lower(result))
+        d2 = ((mesh[:, :, None, :] - c0[None, None, :, :]) ** 2).sum(axis=-1)
+        hole |= np.any(d2 < (radii + half_cell) ** 2, axis=-1)
+    from ergocover.viz import shapes  # (shapes imports this module)
+
+    shaped = shapes.world(result)
+    if shaped is not None:
+        pts = mesh.reshape(-1, 2) + np.asarray(frame_lower(result))
+        d, _ = shaped.shapes.distance_normal(pts, shaped.offsets(result, 0))
+        hole |= np.any(d < half_cell, axis=1).reshape(grid.shape) & (grid <= 0)
     if not hole.any() or hole.all():
         return grid
     from scipy.ndimage import distance_transform_edt
@@ -138,21 +146,82 @@ def background_density(result: Result) -> FloatArray | None:
     return np.asarray(grid[tuple(idx)], dtype=np.float64)
 
 
-def low_density_mask(grid: FloatArray) -> NDArray[np.bool_]:
-    """Cells below half the mean of the positive values (the "low-density region").
+#: The label of the target density's colour bar.
+DENSITY_LABEL = "target density (1 = its mean)"
+
+
+def relative_density(grid: FloatArray) -> FloatArray | None:
+    """The density divided by its mean; ``None`` if it is uniform.
+
+    A uniform target is not drawn: an image of one colour says nothing, and its colour bar
+    would have no range.
 
     Parameters
     ----------
     grid
-        Density values.
+        Density values (from :func:`background_density`: the obstacles' holes filled, so the
+        zeros left are the target's own, such as the zero-density box of figure 9).
 
     Returns
     -------
-    numpy.ndarray
-        Boolean, the shape of ``grid`` (below 0.5 if no value is positive).
+    numpy.ndarray or None
+        ``grid / mean(grid)``; ``None`` if the mean is not positive or every cell is equal
+        (to rounding).
     """
-    mean = grid[grid > 0].mean() if np.any(grid > 0) else 1.0
-    return np.asarray(grid < 0.5 * mean)
+    mean = float(grid.mean()) if grid.size else 0.0
+    if not mean > 0 or float(np.ptp(grid)) <= 1e-9 * mean:
+        return None
+    return np.asarray(grid / mean, dtype=np.float64)
+
+
+def density_cmap() -> Any:
+    """The colour map of the target density: the light half of ``Greens``, opaque, so that the
+    image and its colour bar show the same colours and trails and obstacles stay readable.
+
+    Returns
+    -------
+    matplotlib.colors.ListedColormap
+    """
+    from matplotlib import colormaps
+    from matplotlib.colors import ListedColormap
+
+    return ListedColormap(colormaps["Greens"](np.linspace(0.0, 0.5, 256)), name="ergocover-density")
+
+
+def add_density(ax: Any, result: Result, *, zorder: float = 0.0, alpha: float = 1.0) -> Any:
+    """Draw the target density (:func:`relative_density` of :func:`background_density`).
+
+    Parameters
+    ----------
+    ax
+        A 2-D matplotlib ``Axes``.
+    result
+        A 2-D result.
+    zorder, alpha
+        Of the image.
+
+    Returns
+    -------
+    matplotlib.image.AxesImage or None
+        The image (for a colour bar), or ``None`` when nothing is drawn (no grid, 3-D, or a
+        uniform target).
+    """
+    grid = background_density(result)
+    rel = None if grid is None else relative_density(grid)
+    if rel is None:
+        return None
+    lo, lengths = frame_lower(result), result.require_domain().lengths
+    return ax.imshow(
+        rel.T,
+        origin="lower",
+        extent=(lo[0], lo[0] + lengths[0], lo[1], lo[1] + lengths[1]),
+        cmap=density_cmap(),
+        vmin=0.0,
+        vmax=float(rel.max()),
+        alpha=alpha,
+        interpolation="nearest",
+        zorder=zorder,
+    )
 
 
 def frame_lower(result: Result) -> tuple[float, ...]:
@@ -297,7 +366,6 @@ MAP_GREY = "0.55"
 def legend_handles(
     *,
     margins: bool,
-    low_density: bool,
     inside: bool,
     obstacle_paths: bool,
     failed: bool,
@@ -312,9 +380,9 @@ def legend_handles(
 
     Parameters
     ----------
-    margins, low_density, inside, obstacle_paths, failed, starts
-        Whether keep-out circles, the low-density region, samples inside obstacles, paths of
-        moving obstacles, failed agents and start markers are drawn.
+    margins, inside, obstacle_paths, failed, starts
+        Whether keep-out circles, samples inside obstacles, paths of moving obstacles, failed
+        agents and start markers are drawn. (The target density has its colour bar.)
     map_cells
         Whether a map's occupied cells are drawn (grey).
     obstacles
@@ -343,8 +411,6 @@ def legend_handles(
         )
     if obstacle_paths:
         out.append(Line2D([], [], color="red", alpha=0.35, lw=1.0, label="obstacle path"))
-    if low_density:
-        out.append(Patch(facecolor=LOW_DENSITY_GREY, label="low-density region"))
     out.append(Line2D([], [], color="0.3", lw=1.0, label=trail_label))
     if starts:
         out.append(Line2D([], [], ls="", marker="s", ms=5, mfc="white", mec="0.2", label="start"))

@@ -1,0 +1,129 @@
+"""Figures never mislead (issue 27, section 5): the legend lists only what is drawn, and the
+target density is drawn with a colour bar."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.patches import Patch
+
+import ergocover
+from ergocover.sim.results import Result
+from ergocover.viz import style
+from ergocover.viz.animation import _Scene
+from ergocover.viz.figures import plot_snapshots
+
+NUMPY = "simulation.engine=numpy"
+
+
+@pytest.fixture(scope="module")
+def office() -> Result:
+    return ergocover.run("map-office", overrides=["simulation.duration=0.5", NUMPY])
+
+
+@pytest.fixture(scope="module")
+def mixed() -> Result:
+    return ergocover.run("shapes-mixed", overrides=["simulation.duration=0.05", NUMPY])
+
+
+def _labels(legend: Any) -> list[str]:
+    return [t.get_text() for t in legend.get_texts()]
+
+
+def _rendered(fig: Any, dpi: float = 110) -> np.ndarray:
+    """The figure as the PNG of ``ergocover run`` shows it: RGB, ``(H, W, 3)``."""
+    FigureCanvasAgg(fig)
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)
+
+
+def _axes_pixels(fig: Any, image: np.ndarray, axes: list[Any]) -> np.ndarray:
+    """The ``(K, 3)`` pixels inside the given axes' boxes."""
+    h = image.shape[0]
+    out = []
+    for ax in axes:
+        box = ax.get_window_extent()
+        rows = slice(int(h - box.y1) + 2, int(h - box.y0) - 2)
+        cols = slice(int(box.x0) + 2, int(box.x1) - 2)
+        out.append(image[rows, cols].reshape(-1, 3))
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("name", ["mixed", "office"])
+def test_legend_lists_only_what_is_drawn(name: str, request: pytest.FixtureRequest) -> None:
+    """Every filled legend swatch has its colour somewhere in the panels, and the legend has
+    no entry for a layer that is not drawn (the old "low-density region" of shapes-mixed and
+    map-office was an image hidden under the obstacles and walls)."""
+    res: Result = request.getfixturevalue(name)
+    drawn = plot_snapshots(res, pyplot=False)
+    labels = _labels(drawn.legend)
+    expected = {
+        "mixed": ["obstacle", "keep-out (radius + margin)", "agent trail", "start", "agent now"],
+        "office": ["occupied map cell", "agent trail", "start", "agent now"],
+    }[name]
+    assert labels == expected
+    image = _rendered(drawn.figure)
+    pixels = _axes_pixels(drawn.figure, image, [p.ax for row in drawn.panels for p in row])
+    for handle, label in zip(drawn.legend.legend_handles, labels):
+        if not isinstance(handle, Patch) or not handle.get_fill():
+            continue
+        rgba = np.asarray(handle.get_facecolor())
+        swatch = 255 * (rgba[3] * rgba[:3] + (1 - rgba[3]))  # over the white legend
+        near = np.all(np.abs(pixels - swatch) <= 6, axis=1)
+        assert near.sum() >= 50, (label, swatch)
+    # the animation's legend too
+    scene = _Scene(res, 0.5, 320)
+    frame_labels = _labels(scene.fig.legends[0])
+    assert "low-density region" not in frame_labels and "target density" not in frame_labels
+    plt.close("all")
+
+
+def test_the_target_density_is_drawn_with_a_colour_bar(office: Result) -> None:
+    """map-office's denser rooms and u-trap's two Gaussians (weights 1 and 0.3) show, with a
+    colour bar; a uniform target (shapes-mixed) draws nothing and has no colour bar."""
+    drawn = plot_snapshots(office, pyplot=False)
+    bar = drawn.colorbar
+    assert bar is not None and bar.ax.get_ylabel() == style.DENSITY_LABEL
+    image = drawn.panels[0][0].density
+    assert image is not None and bar.mappable is image
+    values = np.asarray(image.get_array())  # (y, x) cells of the 20 m x 15 m floor, 200 x 200
+
+    def at(x: float, y: float) -> float:
+        return float(values[int((y + 7.5) / 15 * 200), int((x + 10) / 20 * 200)])
+
+    assert at(-6.0, 5.5) == pytest.approx(3 * at(0.0, -0.5))  # a dense room, the corridor
+    assert at(6.0, -5.5) == pytest.approx(3 * at(6.0, 5.5))  # the other dense room, a room
+    # the animation: the same image with its colour bar beside the domain
+    scene = _Scene(office, 0.5, 640)
+    assert scene.density is not None and scene.colorbar is not None
+    renderer = scene.canvas.get_renderer()
+    assert not scene.colorbar.ax.get_window_extent(renderer).overlaps(
+        scene.ax.get_window_extent(renderer)
+    )
+    # u-trap: the 0.3-weight Gaussian at the top is drawn lighter than the main one
+    trap = ergocover.run("u-trap", overrides=["simulation.duration=0.02", NUMPY])
+    snaps = plot_snapshots(trap, pyplot=False)
+    assert snaps.colorbar is not None
+    ax = snaps.panels[0][0].ax
+    rgb = _rendered(snaps.figure)
+    h = rgb.shape[0]
+
+    def pixel(x: float, y: float) -> np.ndarray:
+        px, py = ax.transData.transform((x, y))
+        return rgb[int(round(h - py)), int(round(px))]
+
+    main, weak, empty = pixel(0.5, 0.08), pixel(0.5, 0.9), pixel(0.05, 0.5)
+    assert main.sum() + 60 < weak.sum() < empty.sum() - 10  # darker is denser
+    plt.close("all")
+
+
+def test_uniform_target_draws_no_density(mixed: Result) -> None:
+    drawn = plot_snapshots(mixed, pyplot=False)
+    assert drawn.colorbar is None
+    assert all(p.density is None and not p.ax.images for row in drawn.panels for p in row)
+    plt.close("all")
