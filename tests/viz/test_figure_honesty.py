@@ -1,5 +1,5 @@
-"""Figures never mislead (issue 27, section 5): the legend lists only what is drawn, and the
-target density is drawn with a colour bar."""
+"""Figures never mislead (issue 27, section 5): the legend lists only what is drawn, the target
+density is drawn with a colour bar, and map axes carry metres."""
 
 from __future__ import annotations
 
@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.patches import Patch
+from test_animation import synthetic
 
 import ergocover
 from ergocover.sim.results import Result
 from ergocover.viz import style
 from ergocover.viz.animation import _Scene
-from ergocover.viz.figures import plot_snapshots
+from ergocover.viz.figures import draw_snapshot, plot_snapshots
 
 NUMPY = "simulation.engine=numpy"
 
@@ -126,4 +127,18 @@ def test_uniform_target_draws_no_density(mixed: Result) -> None:
     drawn = plot_snapshots(mixed, pyplot=False)
     assert drawn.colorbar is None
     assert all(p.density is None and not p.ax.images for row in drawn.panels for p in row)
+    plt.close("all")
+
+
+def test_map_axes_are_in_metres(office: Result) -> None:
+    drawn = plot_snapshots(office, pyplot=False)
+    for p in drawn.panels[0]:
+        assert (p.ax.get_xlabel(), p.ax.get_ylabel()) == ("x (m)", "y (m)")
+    scene = _Scene(office, 0.5, 320)
+    assert (scene.ax.get_xlabel(), scene.ax.get_ylabel()) == ("x (m)", "y (m)")
+    # the paper's unit square has no unit, and says none
+    plain = synthetic()
+    _fig, ax = plt.subplots()
+    draw_snapshot(ax, plain, 10)
+    assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "y")
     plt.close("all")

@@ -343,8 +343,8 @@ class _Scene:
             ax.set_xlim(lo[i], lo[i] + lengths[i])
             ax.set_ylim(lo[j], lo[j] + lengths[j])
             ax.set_aspect("equal")
-            ax.set_xlabel(style.AXIS_NAMES[i], labelpad=1, fontsize=10 * fs)
-            ax.set_ylabel(style.AXIS_NAMES[j], labelpad=1, fontsize=10 * fs)
+            ax.set_xlabel(style.axis_label(result, i), labelpad=1, fontsize=10 * fs)
+            ax.set_ylabel(style.axis_label(result, j), labelpad=1, fontsize=10 * fs)
             ax.tick_params(labelsize=(7 if len(lengths) == 3 else 8) * fs)
             if len(lengths) == 3:
                 ax.set_title(

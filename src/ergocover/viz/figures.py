@@ -20,6 +20,7 @@ What is drawn, and why:
   agent that failed; one distinct colour per agent;
 * every recorded sample inside an obstacle as a red ``x`` (the point of figure 4);
 * 3-D runs as three labelled projections (x-y, x-z, y-z) and a 3-D view;
+* axis labels with units where the scenario has them (a map's metres);
 * a legend of what is drawn, and a red note in the title of a partial run.
 
 matplotlib is imported inside the functions, so importing this module stays cheap.
@@ -282,8 +283,8 @@ def draw_snapshot(
     ax.set_xlim(lo[i], lo[i] + lengths[i])
     ax.set_ylim(lo[j], lo[j] + lengths[j])
     ax.set_aspect("equal")
-    ax.set_xlabel(style.AXIS_NAMES[i])
-    ax.set_ylabel(style.AXIS_NAMES[j])
+    ax.set_xlabel(style.axis_label(result, i))
+    ax.set_ylabel(style.axis_label(result, j))
     stamp = f"t = {result.t[index]:.3g}"
     if result.ndim == 3:
         names = f"{style.AXIS_NAMES[i]}-{style.AXIS_NAMES[j]}"

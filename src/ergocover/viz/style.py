@@ -1,5 +1,5 @@
 """What the figures and the animation share: colours, the obstacle drawing, the target density
-(image and colour bar), the legend, titles,
+(image and colour bar), axis labels with units, the legend, titles,
 samples inside obstacles and agent events.
 
 matplotlib is imported inside the functions, so importing this module stays cheap.
@@ -222,6 +222,53 @@ def add_density(ax: Any, result: Result, *, zorder: float = 0.0, alpha: float = 
         interpolation="nearest",
         zorder=zorder,
     )
+
+
+def length_unit(result: Result) -> str:
+    """The unit of the coordinates: ``"m"`` for a map scenario (maps are in metres), else
+    ``""`` (the paper's domains have no unit).
+
+    Parameters
+    ----------
+    result
+        The run.
+
+    Returns
+    -------
+    str
+    """
+    if result.origin is not None:
+        return "m"
+    cache = result.__dict__.get("_viz_unit")
+    if cache is None:
+        import yaml
+
+        try:
+            data = yaml.safe_load(result.scenario_yaml) if result.scenario_yaml else None
+        except yaml.YAMLError:
+            data = None
+        cache = "m" if isinstance(data, dict) and data.get("map") is not None else ""
+        result.__dict__["_viz_unit"] = cache
+    return str(cache)
+
+
+def axis_label(result: Result, axis: int) -> str:
+    """The label of coordinate ``axis``: ``"x"``, or ``"x (m)"`` with a unit.
+
+    Parameters
+    ----------
+    result
+        The run.
+    axis
+        0, 1 or 2.
+
+    Returns
+    -------
+    str
+    """
+    unit = length_unit(result)
+    name = AXIS_NAMES[axis]
+    return f"{name} ({unit})" if unit else name
 
 
 def frame_lower(result: Result) -> tuple[float, ...]:
