@@ -1,5 +1,6 @@
 """Figures never mislead (issue 27, section 5): the legend lists only what is drawn, the target
-density is drawn with a colour bar, and map axes carry metres."""
+density is drawn with a colour bar, map axes carry metres, the 3-D view is labelled and shows
+the spheres' keep-out."""
 
 from __future__ import annotations
 
@@ -13,10 +14,11 @@ from matplotlib.patches import Patch
 from test_animation import synthetic
 
 import ergocover
-from ergocover.sim.results import Result
+from ergocover.sim.results import Result, load_result, save_result
 from ergocover.viz import style
 from ergocover.viz.animation import _Scene
-from ergocover.viz.figures import draw_snapshot, plot_snapshots
+from ergocover.viz.figures import draw_snapshot, draw_snapshot_3d, plot_snapshots
+from ergocover.viz.shapes import circle_margins
 
 NUMPY = "simulation.engine=numpy"
 
@@ -29,6 +31,15 @@ def office() -> Result:
 @pytest.fixture(scope="module")
 def mixed() -> Result:
     return ergocover.run("shapes-mixed", overrides=["simulation.duration=0.05", NUMPY])
+
+
+@pytest.fixture(scope="module")
+def quadrotor(tmp_path_factory: pytest.TempPathFactory) -> Result:
+    """quadrotor-3d as ``ergocover plot`` and ``view`` see it: saved and loaded back."""
+    res = ergocover.run("quadrotor-3d", overrides=["simulation.duration=0.05", NUMPY])
+    folder = tmp_path_factory.mktemp("quadrotor") / "run"
+    save_result(res, folder)
+    return load_result(folder)
 
 
 def _labels(legend: Any) -> list[str]:
@@ -141,4 +152,51 @@ def test_map_axes_are_in_metres(office: Result) -> None:
     _fig, ax = plt.subplots()
     draw_snapshot(ax, plain, 10)
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "y")
+    plt.close("all")
+
+
+def test_3d_view_labels_fit_in_the_figure(quadrotor: Result) -> None:
+    """The z label of the 3-D view was drawn outside the figure (cut off in snapshots.png)."""
+    drawn = plot_snapshots(quadrotor, pyplot=False)
+    _rendered(drawn.figure)
+    renderer = drawn.figure.canvas.get_renderer()
+    page = drawn.figure.bbox
+    for row in drawn.panels:
+        ax = row[3].ax
+        assert ax.name == "3d"
+        for axis, name in ((ax.xaxis, "x"), (ax.yaxis, "y"), (ax.zaxis, "z")):
+            label = axis.label
+            assert label.get_text() == name and label.get_visible()
+            box = label.get_window_extent(renderer)
+            assert page.x0 <= box.x0 and box.x1 <= page.x1, (name, box, page)
+            assert page.y0 <= box.y0 and box.y1 <= page.y1, (name, box, page)
+    plt.close("all")
+
+
+def test_spheres_show_their_keep_out(quadrotor: Result) -> None:
+    """A loaded run that mixes spheres and shapes still knows the spheres' margins (its
+    scenario.yaml lists every obstacle, the arrays only the spheres); the projections draw the
+    dashed keep-out circles and the 3-D view each sphere's dashed outline at radius + margin."""
+    assert quadrotor.obstacle_margins is None  # what io reads back for mixed obstacles
+    margins = circle_margins(quadrotor)
+    assert margins is not None
+    np.testing.assert_allclose(margins, [0.02, 0.02])
+    radii, centers = quadrotor.obstacle_radii, quadrotor.obstacle_centers[-1]
+    _fig, ax = plt.subplots()
+    panel = draw_snapshot(ax, quadrotor, len(quadrotor.t) - 1, (0, 2))
+    assert panel.keepout is not None
+    for path, r in zip(panel.keepout.get_paths(), radii):
+        np.testing.assert_allclose(np.ptp(path.vertices, axis=0), 2 * (r + 0.02), rtol=1e-6)
+    fig3 = plt.figure()
+    ax3 = fig3.add_subplot(projection="3d")
+    view = draw_snapshot_3d(ax3, quadrotor, len(quadrotor.t) - 1)
+    assert view.keepout is not None and len(view.keepout) == 2
+    for line, c, r in zip(view.keepout, centers, radii):
+        assert line.get_linestyle() == "--"
+        xs, ys, zs = line.get_data_3d()
+        dist = np.linalg.norm(np.stack([xs, ys, zs], axis=1) - c, axis=1)
+        np.testing.assert_allclose(dist, r + 0.02, rtol=1e-9)
+    # the animation's projections
+    scene = _Scene(quadrotor, 0.5, 480)
+    assert all(len(p.rings) == 2 for p in scene.panels)
     plt.close("all")

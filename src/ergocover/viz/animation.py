@@ -270,7 +270,7 @@ class _Panel:
         self.centers = result.obstacle_centers[..., [i, j]]
         self.circles: list[Any] = []
         self.rings: list[Any] = []
-        margins = result.obstacle_margins
+        margins = shapes.circle_margins(result)
         self.margins = margins
         for m, r in enumerate(result.obstacle_radii):
             c = style.obstacle_patch(self.centers[0, m], float(r), zorder=2)

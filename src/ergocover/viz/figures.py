@@ -19,7 +19,8 @@ What is drawn, and why:
 * agent trails, a square at each start and a disk at the current position, a grey cross for an
   agent that failed; one distinct colour per agent;
 * every recorded sample inside an obstacle as a red ``x`` (the point of figure 4);
-* 3-D runs as three labelled projections (x-y, x-z, y-z) and a 3-D view;
+* 3-D runs as three labelled projections (x-y, x-z, y-z) and a 3-D view, where each sphere's
+  keep-out is its dashed outline;
 * axis labels with units where the scenario has them (a map's metres);
 * a legend of what is drawn, and a red note in the title of a partial run.
 
@@ -57,7 +58,8 @@ class PanelArtists:
     obstacles
         One patch per obstacle (a disk; a surface in the 3-D view).
     keepout
-        The dashed keep-out circles (one collection), or ``None``.
+        The dashed keep-out circles (one collection; in the 3-D view a list of the spheres'
+        dashed outlines), or ``None``.
     obstacle_paths
         Faint lines of the moving obstacles' paths.
     trails
@@ -228,7 +230,7 @@ def draw_snapshot(
     centers = result.obstacle_centers[index]
     past = result.obstacle_centers[: index + 1]
     radii = result.obstacle_radii
-    margins = result.obstacle_margins
+    margins = shapes.circle_margins(result)
     for m, r in enumerate(radii):
         if np.ptp(past[:, m, i]) > 0 or np.ptp(past[:, m, j]) > 0:
             (line,) = ax.plot(past[:, m, i], past[:, m, j], color="red", alpha=0.2, lw=0.8)
@@ -297,6 +299,10 @@ def draw_snapshot(
 def draw_snapshot_3d(ax: Any, result: Result, index: int) -> PanelArtists:
     """Draw a 3-D run up to record ``index`` on a 3-D ``Axes`` (``projection="3d"``).
 
+    The view is orthographic, so that a sphere's outline is a circle: each sphere's keep-out
+    (``radius + margin``) is drawn as its dashed outline for the view's angles (it does not
+    follow an interactive rotation). The axes are shrunk a little so that the z label fits.
+
     Parameters
     ----------
     ax
@@ -309,18 +315,28 @@ def draw_snapshot_3d(ax: Any, result: Result, index: int) -> PanelArtists:
     Returns
     -------
     PanelArtists
-        With ``projection=None``; ``obstacles`` holds the sphere surfaces.
+        With ``projection=None``; ``obstacles`` holds the sphere surfaces and ``keepout`` the
+        dashed outlines (a list of lines, or ``None``).
     """
     domain = result.require_domain()
     lengths = domain.lengths
     panel = PanelArtists(ax=ax, index=index, t=float(result.t[index]), projection=None)
     colors = style.agent_colors(result.positions.shape[1])
+    ax.set_proj_type("ortho")
     u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
     sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])
     for c, r in zip(result.obstacle_centers[index], result.obstacle_radii):
         x, y, z = (c[:, None, None] + r * sphere)[:3]
         surf = ax.plot_surface(x, y, z, color=style.OBSTACLE_FACE[:3], alpha=0.35, lw=0)
         panel.obstacles.append(surf)
+    margins = shapes.circle_margins(result)
+    if margins is not None and np.any(margins > 0):
+        edge = style.OBSTACLE_EDGE
+        panel.keepout = [
+            ax.plot(*_outline_3d(ax, c, float(r + m)), color=edge, lw=0.8, ls="--")[0]
+            for c, r, m in zip(result.obstacle_centers[index], result.obstacle_radii, margins)
+            if m > 0
+        ]
     world = shapes.world(result)
     if world is not None:
         from ergocover.viz.shapes import surfaces_3d
@@ -346,12 +362,27 @@ def draw_snapshot_3d(ax: Any, result: Result, index: int) -> PanelArtists:
     ax.set_xlim(0, lengths[0])
     ax.set_ylim(0, lengths[1])
     ax.set_zlim(0, lengths[2])
-    ax.set_box_aspect(lengths)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
+    ax.set_box_aspect(lengths, zoom=0.92)
+    ax.set_xlabel(style.axis_label(result, 0), labelpad=-2)
+    ax.set_ylabel(style.axis_label(result, 1), labelpad=-2)
+    ax.set_zlabel(style.axis_label(result, 2), labelpad=-2)
+    ax.tick_params(labelsize=8, pad=0)
     ax.set_title(f"3-D view, t = {result.t[index]:.3g}", fontsize=10)
     return panel
+
+
+def _outline_3d(ax: Any, center: Any, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The outline of a sphere seen from the camera of ``ax`` (orthographic): the circle of
+    ``radius`` around ``center`` perpendicular to the view direction."""
+    elev, azim = np.radians(ax.elev), np.radians(ax.azim)
+    eye = np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
+    a = np.array([-np.sin(azim), np.cos(azim), 0.0])  # horizontal, perpendicular to the eye
+    b = np.cross(eye, a)
+    t = np.linspace(0.0, 2.0 * np.pi, 73)
+    pts = np.asarray(center, dtype=float)[:3, None] + radius * (
+        np.outer(a, np.cos(t)) + np.outer(b, np.sin(t))
+    )
+    return pts[0], pts[1], pts[2]
 
 
 # ---------------------------------------------------------------------------- whole figures

@@ -417,6 +417,46 @@ def world(result: Result) -> Any:
     return cache
 
 
+def circle_margins(result: Result) -> FloatArray | None:
+    """The keep-out margins of the circles (spheres) of ``result``, one per ``obstacle_radii``.
+
+    ``result.obstacle_margins`` when it has them; otherwise the margins of the circles of its
+    ``scenario.yaml`` (a loaded result of a scenario that mixes circles and other shapes has
+    none: the file lists every obstacle, the arrays the circles only). Cached.
+
+    Parameters
+    ----------
+    result
+        The result.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        ``(M,)`` margins, or ``None`` if they are not known.
+    """
+    if result.obstacle_margins is not None:
+        return result.obstacle_margins
+    cache = result.__dict__.get("_viz_margins", False)
+    if cache is False:
+        cache = _scenario_circle_margins(result)
+        result.__dict__["_viz_margins"] = cache
+    return cache
+
+
+def _scenario_circle_margins(result: Result) -> FloatArray | None:
+    if not result.scenario_yaml:
+        return None
+    from ergocover.io.loading import parse_yaml
+    from ergocover.io.schema import Scenario
+
+    try:
+        s = Scenario.model_validate(parse_yaml(result.scenario_yaml))
+    except Exception:  # an older or edited file: no margins
+        return None
+    margins = np.array([float(o.margin) for o in s.obstacles if o.is_circle], dtype=np.float64)
+    return margins if margins.shape == result.obstacle_radii.shape else None
+
+
 def samples_inside(result: Result, upto: int) -> FloatArray:
     """The recorded agent positions ``0..upto`` that lie inside an obstacle (``|x - c| < r``).
 
