@@ -1,9 +1,11 @@
 """Figures never mislead (issue 27, section 5): the legend lists only what is drawn, the target
 density is drawn with a colour bar, map axes carry metres, the 3-D view is labelled and shows
-the spheres' keep-out."""
+the spheres' keep-out, and agent markers are no larger than the agents' keep-out."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import matplotlib.pyplot as plt
@@ -199,4 +201,54 @@ def test_spheres_show_their_keep_out(quadrotor: Result) -> None:
     # the animation's projections
     scene = _Scene(quadrotor, 0.5, 480)
     assert all(len(p.rings) == 2 for p in scene.panels)
+    plt.close("all")
+
+
+def _outer_diameters(collection: Any) -> np.ndarray:
+    """Outer diameters (points) of the disks of a scatter: sqrt(s) plus the edge width."""
+    sizes = np.sqrt(np.asarray(collection.get_sizes(), dtype=float))
+    return sizes + np.asarray(collection.get_linewidths(), dtype=float)
+
+
+def test_agent_markers_are_no_larger_than_the_keep_out() -> None:
+    """With a pair keep-out D, a marker is at most D across at the axes' scale (markers of
+    two agents never overlap unless the agents do), and at least the visibility floor."""
+    plain = synthetic()
+    for keep in (0.015, 1e-5, 0.0):
+        res = replace(plain, summary=replace(plain.summary, agent_keepout=keep))
+        drawn = plot_snapshots(res, pyplot=False)
+        _rendered(drawn.figure)
+        for row in drawn.panels:
+            p = row[0]
+            (x0, _), (x1, _) = p.ax.transData.transform([(0.0, 0.0), (1.0, 0.0)])
+            keep_points = keep * (x1 - x0) * 72.0 / drawn.figure.dpi
+            d = _outer_diameters(p.ends)
+            if keep == 0.0:
+                np.testing.assert_allclose(d, style.MARKER_POINTS)  # nothing limits it
+            elif keep_points < style.MARKER_FLOOR:
+                np.testing.assert_allclose(d, style.MARKER_FLOOR)
+            else:
+                assert style.MARKER_FLOOR < keep_points < style.MARKER_POINTS
+                np.testing.assert_allclose(d, keep_points, rtol=0.02)
+        scene = _Scene(res, 0.5, 640)
+        (x0, _), (x1, _) = scene.ax.transData.transform([(0.0, 0.0), (1.0, 0.0)])
+        keep_points = keep * (x1 - x0) * 72.0 / scene.fig.dpi
+        d = _outer_diameters(scene.agents)
+        assert np.all(d <= max(keep_points, style.MARKER_FLOOR) + 1e-9) or keep == 0.0
+        plt.close("all")
+
+
+def test_a_crowd_of_agents_draws_small_markers(tmp_path: Path) -> None:
+    """swarm-32 with 400 agents: each marker is at most the keep-out across."""
+    res = ergocover.run(
+        "swarm-32", overrides=["agents.count=400", "simulation.duration=0.005", NUMPY]
+    )
+    keep = float(res.summary.agent_keepout)
+    assert keep == pytest.approx(0.02)
+    drawn = plot_snapshots(res, pyplot=False)
+    _rendered(drawn.figure)
+    ax = drawn.panels[-1][0].ax
+    (x0, _), (x1, _) = ax.transData.transform([(0.0, 0.0), (1.0, 0.0)])
+    keep_points = keep * (x1 - x0) * 72.0 / drawn.figure.dpi
+    assert np.all(_outer_diameters(drawn.panels[-1][0].ends) <= keep_points * 1.001)
     plt.close("all")

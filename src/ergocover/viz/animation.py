@@ -293,10 +293,15 @@ class _Panel:
             self.shapes = faces + curves
         self.trails: Any = LineCollection([], zorder=3, capstyle="round")
         ax.add_collection(self.trails)
-        self.agents: Any = ax.scatter(
-            self.xy[0, :, 0], self.xy[0, :, 1], s=36, c=colors, edgecolors="k", zorder=4
+        # markers no larger than the pair keep-out at this panel's scale (with a floor)
+        ax.apply_aspect()
+        size, lw = style.marker_style(
+            style.marker_points(result, style.points_per_unit(ax), default=6.8)
         )
-        self.agents.set_linewidth(0.8)
+        self.agents: Any = ax.scatter(
+            self.xy[0, :, 0], self.xy[0, :, 1], s=size, c=colors, edgecolors="k", zorder=4
+        )
+        self.agents.set_linewidth(lw)
         self.inside: Any = ax.scatter(
             [], [], marker="x", s=60, c=[style.INSIDE_COLOR], linewidths=1.6, zorder=5
         )

@@ -17,7 +17,8 @@ What is drawn, and why:
   drawing it as it is would show phantom obstacles where moving ones began); a uniform target
   is not drawn;
 * agent trails, a square at each start and a disk at the current position, a grey cross for an
-  agent that failed; one distinct colour per agent;
+  agent that failed; one distinct colour per agent; with a pair keep-out the markers are no
+  larger than it at the axes' scale (with a floor, so that they stay visible);
 * every recorded sample inside an obstacle as a red ``x`` (the point of figure 4);
 * 3-D runs as three labelled projections (x-y, x-z, y-z) and a 3-D view, where each sphere's
   keep-out is its dashed outline;
@@ -287,6 +288,7 @@ def draw_snapshot(
     ax.set_aspect("equal")
     ax.set_xlabel(style.axis_label(result, i))
     ax.set_ylabel(style.axis_label(result, j))
+    fit_markers(panel, result)
     stamp = f"t = {result.t[index]:.3g}"
     if result.ndim == 3:
         names = f"{style.AXIS_NAMES[i]}-{style.AXIS_NAMES[j]}"
@@ -367,6 +369,7 @@ def draw_snapshot_3d(ax: Any, result: Result, index: int) -> PanelArtists:
     ax.set_ylabel(style.axis_label(result, 1), labelpad=-2)
     ax.set_zlabel(style.axis_label(result, 2), labelpad=-2)
     ax.tick_params(labelsize=8, pad=0)
+    fit_markers(panel, result)
     ax.set_title(f"3-D view, t = {result.t[index]:.3g}", fontsize=10)
     return panel
 
@@ -383,6 +386,47 @@ def _outline_3d(ax: Any, center: Any, radius: float) -> tuple[np.ndarray, np.nda
         np.outer(a, np.cos(t)) + np.outer(b, np.sin(t))
     )
     return pts[0], pts[1], pts[2]
+
+
+def _points_per_unit_3d(ax: Any) -> float:
+    """Points per unit of length of a 3-D ``Axes`` (the largest over its three edges)."""
+    lo = np.array([ax.get_xlim()[0], ax.get_ylim()[0], ax.get_zlim()[0]])
+    hi = np.array([ax.get_xlim()[1], ax.get_ylim()[1], ax.get_zlim()[1]])
+    proj = np.asarray(ax.get_proj(), dtype=float)  # homogeneous: data -> the axes' 2-D plane
+    best = 0.0
+    for k in range(3):
+        end = lo.copy()
+        end[k] = hi[k]
+        w = proj @ np.stack([np.r_[lo, 1.0], np.r_[end, 1.0]], axis=1)  # (4, 2)
+        flat = (w[:2] / w[3]).T  # the two points in the axes' data plane
+        (x0, y0), (x1, y1) = ax.transData.transform(flat)
+        best = max(best, float(np.hypot(x1 - x0, y1 - y0)) / float(hi[k] - lo[k]))
+    return best * 72.0 / ax.figure.dpi
+
+
+def fit_markers(panel: PanelArtists, result: Result) -> None:
+    """Size the agent markers of ``panel`` from the run's pair keep-out and the axes' current
+    scale (:func:`~ergocover.viz.style.marker_points`); call again after a layout change.
+
+    Parameters
+    ----------
+    panel
+        A panel drawn by :func:`draw_snapshot` or :func:`draw_snapshot_3d`.
+    result
+        Its run.
+    """
+    ax = panel.ax
+    if panel.projection is None:
+        scale = _points_per_unit_3d(ax)
+    else:
+        ax.apply_aspect()
+        scale = style.points_per_unit(ax)
+    d = style.marker_points(result, scale)
+    size, lw = style.marker_style(d)
+    for art, k in ((panel.ends, 1.0), (panel.starts, 0.85), (panel.failed, 1.25)):
+        if art is not None:
+            art.set_sizes([size * k * k])
+            art.set_linewidths([lw if art is not panel.starts else min(1.2, 1.5 * lw)])
 
 
 # ---------------------------------------------------------------------------- whole figures
@@ -405,7 +449,7 @@ def _new_figure(figsize: tuple[float, float], pyplot: bool) -> Any:
         return plt.figure(figsize=figsize, layout="constrained")
     from matplotlib.figure import Figure
 
-    return Figure(figsize=figsize, layout="constrained")
+    return Figure(figsize=figsize, layout="constrained", dpi=_DPI)  # the files' dpi: one layout
 
 
 def plot_snapshots(
@@ -506,6 +550,10 @@ def plot_snapshots(
             image, ax=list(grid.ravel()), shrink=0.65, fraction=0.04, pad=0.02, aspect=22
         )
         colorbar.set_label(style.DENSITY_LABEL)
+    # the marker sizes follow the axes' scale: measure it again once the layout is done
+    fig.draw_without_rendering()
+    for p in flat:
+        fit_markers(p, result)
     return SnapshotArtists(
         figure=fig, panels=panels, legend=legend, title=heading, colorbar=colorbar
     )

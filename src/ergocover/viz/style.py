@@ -1,5 +1,5 @@
 """What the figures and the animation share: colours, the obstacle drawing, the target density
-(image and colour bar), axis labels with units, the legend, titles,
+(image and colour bar), axis labels with units, agent marker sizes, the legend, titles,
 samples inside obstacles and agent events.
 
 matplotlib is imported inside the functions, so importing this module stays cheap.
@@ -269,6 +269,77 @@ def axis_label(result: Result, axis: int) -> str:
     unit = length_unit(result)
     name = AXIS_NAMES[axis]
     return f"{name} ({unit})" if unit else name
+
+
+#: Diameter (points, edge included) of an agent marker when nothing limits it, and the
+#: smallest one drawn.
+MARKER_POINTS = 5.5
+MARKER_FLOOR = 2.5
+
+
+def marker_points(result: Result, points_per_unit: float, default: float = MARKER_POINTS) -> float:
+    """The outer diameter (points) of an agent's marker: no larger than its keep-out.
+
+    With a pair keep-out ``D = agent_radius + agent_margin > 0`` (the summary's
+    ``agent_keepout``) no two agents come closer than ``D``, so disks of diameter ``D`` around
+    the agents never overlap: the marker is that disk at the axes' scale, at most ``default``
+    and at least :data:`MARKER_FLOOR` points (to stay visible; below it the markers of close
+    agents can overlap although the agents keep their distance).
+
+    Parameters
+    ----------
+    result
+        The run.
+    points_per_unit
+        Points per unit of length on the axes.
+    default
+        The diameter without a keep-out, and the largest.
+
+    Returns
+    -------
+    float
+        The diameter in points, edge included.
+    """
+    keep = result.summary.get("agent_keepout")
+    if not isinstance(keep, (int, float)) or not keep > 0 or not points_per_unit > 0:
+        return default
+    return float(np.clip(keep * points_per_unit, MARKER_FLOOR, default))
+
+
+def marker_style(diameter: float, edge: float = 0.8) -> tuple[float, float]:
+    """``(s, linewidths)`` of a scatter whose markers are ``diameter`` points across, edge
+    included (the edge thins with small markers so that the colour still shows).
+
+    Parameters
+    ----------
+    diameter
+        Outer diameter in points.
+    edge
+        The edge width of a full-size marker.
+
+    Returns
+    -------
+    (float, float)
+        The scatter's ``s`` (points squared) and edge width.
+    """
+    lw = min(edge, 0.12 * diameter)
+    return (max(diameter - lw, 0.5) ** 2, lw)
+
+
+def points_per_unit(ax: Any) -> float:
+    """Points per unit of length along the x axis of a 2-D ``Axes``, as it is laid out now.
+
+    Parameters
+    ----------
+    ax
+        The axes.
+
+    Returns
+    -------
+    float
+    """
+    (x0, _), (x1, _) = ax.transData.transform([(0.0, 0.0), (1.0, 0.0)])
+    return float(abs(x1 - x0) * 72.0 / ax.figure.dpi)
 
 
 def frame_lower(result: Result) -> tuple[float, ...]:
