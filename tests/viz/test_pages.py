@@ -17,6 +17,8 @@ from ergocover.io.sweep import expand, load_sweep
 from ergocover.viz.report import write_report
 from ergocover.viz.view import write_view
 
+NUMPY = "simulation.engine=numpy"
+
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 if CHROMIUM is None:
     pytest.skip(
@@ -238,3 +240,61 @@ def test_the_box_of_a_violin_marks_the_tables_quartiles_on_a_log_axis() -> None:
     median = float(re.search(r'data-median="([^"]+)"', svg).group(1))  # type: ignore[union-attr]
     assert median == pytest.approx(float(np.median(values)))  # 0.0055, not the geometric 3.2e-3
     assert "median 5.50e-03, IQR 7.75e-04 to 0.0325, n = 4" in svg  # np.percentile's
+
+
+def test_view_of_a_partial_run_says_partial(browser: Any, tmp_path: Path) -> None:
+    from test_view import partial_run
+
+    from ergocover.sim.results import save_result
+
+    save_result(partial_run(), tmp_path / "run")
+    page, errors, _ = _open(browser, write_view(tmp_path / "run"))
+    banner = page.locator("#partial")
+    assert banner.is_visible()
+    assert banner.inner_text().startswith("PARTIAL RUN: 300 of 1000 steps (stopped at t = 0.3)")
+    assert banner.evaluate("e => getComputedStyle(e).backgroundColor") == "rgb(192, 0, 0)"
+    box = banner.bounding_box()
+    assert box["y"] < page.locator("canvas#domain").bounding_box()["y"]  # above the domain
+    assert "PARTIAL RUN" in page.title()
+    assert errors == []
+
+
+def test_view_of_a_3d_run_tints_the_seen_share_and_sizes_agents(
+    browser: Any, tmp_path: Path
+) -> None:
+    """The page's tint of a 3-D run is each column's seen share (as the payload says), and the
+    agents' disks follow their keep-out (0.02 across at 548 px per unit is 11 px: drawn at the
+    largest size, 9 px)."""
+    import ergocover
+    from ergocover.sim.results import save_result
+
+    res = ergocover.run("quadrotor-3d", overrides=["simulation.duration=0.3", NUMPY])
+    save_result(res, tmp_path / "run")
+    page, errors, _ = _open(browser, write_view(tmp_path / "run"))
+    data = page.evaluate("JSON.parse(document.getElementById('run-data').textContent)")
+    cov = data["coverage_grid"]
+    frames = np.asarray(cov["first_frame"])
+    last = len(data["t"]) - 1
+    shown = ((frames >= 0) & (frames <= last)).sum(axis=2) / cov["levels"]
+    for i, j in ((10, 10), (32, 20), (50, 60), *np.argwhere(shown > 0)[:3].tolist()):
+        got = page.evaluate(f"window.ergocoverView.seenShare({i}, {j}, {last})")
+        assert got == pytest.approx(shown[i, j]), (i, j)
+    assert page.evaluate("window.ergocoverView.agentRadius") == pytest.approx(4.5)
+    assert errors == []
+
+
+@pytest.mark.parametrize(("keep", "radius"), [(0.0, 4.5), (0.004, 1.5), (0.01, 2.74), (0.1, 4.5)])
+def test_view_agent_disks_follow_the_keep_out(
+    browser: Any, tmp_path: Path, keep: float, radius: float
+) -> None:
+    from dataclasses import replace
+
+    from test_animation import synthetic
+
+    from ergocover.sim.results import save_result
+
+    res = synthetic()
+    save_result(replace(res, summary=replace(res.summary, agent_keepout=keep)), tmp_path / "r")
+    page, errors, _ = _open(browser, write_view(tmp_path / "r"))
+    assert page.evaluate("window.ergocoverView.agentRadius") == pytest.approx(radius)
+    assert errors == []

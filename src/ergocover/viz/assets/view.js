@@ -20,7 +20,7 @@ slider.max = String(F - 1);
 var frame = 0, timer = null, drawn = [];
 
 var densCanvas = null;
-if (D.density) {
+if (D.density && !D.density.uniform) {
   var s = D.density.shape; densCanvas = document.createElement('canvas');
   densCanvas.width = s[0]; densCanvas.height = s[1];
   var dctx = densCanvas.getContext('2d'), img = dctx.createImageData(s[0], s[1]);
@@ -33,13 +33,24 @@ if (D.density) {
 var cov = D.coverage_grid, covCanvas = document.createElement('canvas');
 covCanvas.width = cov.cells; covCanvas.height = cov.cells;
 var cctx = covCanvas.getContext('2d'), cimg = cctx.createImageData(cov.cells, cov.cells);
+var LEVELS = cov.levels || 1, TINT = LEVELS > 1 ? 150 : 70;
+// the share of a cell seen by frame f: 0 or 1 in 2-D; in 3-D the share of its x-y column's
+// free volume, in steps of 1/LEVELS (first_frame[i][j][k-1]: the frame it reaches k/LEVELS)
+function seenShare(i, j, f){
+  var ff = cov.first_frame[i][j];
+  if (LEVELS === 1) { return ff >= 0 && ff <= f ? 1 : 0; }
+  var n = 0; for (var q = 0; q < LEVELS; q++) { if (ff[q] >= 0 && ff[q] <= f) { n++; } }
+  return n / LEVELS;
+}
 function paintCoverage(f){
   for (var i = 0; i < cov.cells; i++) { for (var j = 0; j < cov.cells; j++) {
-    var ff = cov.first_frame[i][j], k = 4*((cov.cells-1-j)*cov.cells + i);
-    var on = ff >= 0 && ff <= f;
-    cimg.data[k] = 46; cimg.data[k+1] = 160; cimg.data[k+2] = 67; cimg.data[k+3] = on ? 70 : 0; } }
+    var k = 4*((cov.cells-1-j)*cov.cells + i);
+    cimg.data[k] = 46; cimg.data[k+1] = 160; cimg.data[k+2] = 67;
+    cimg.data[k+3] = Math.round(TINT * seenShare(i, j, f)); } }
   cctx.putImageData(cimg, 0, 0);
 }
+// an agent's disk: its pair keep-out across at the canvas' scale, at most 9 px, at least 3 px
+var AGENT_R = D.agent_keepout > 0 ? Math.max(1.5, Math.min(4.5, 0.5*D.agent_keepout*scale)) : 4.5;
 var SH = D.shapes, blockedCanvas = null;
 if (SH && SH.blocked) {
   var bs = SH.blocked.shape; blockedCanvas = document.createElement('canvas');
@@ -118,8 +129,9 @@ function draw(){
     if (q[0] === null || !isActive(frame, a)) { drawn.push(null); continue; }
     drawn.push([X(q[0]), Y(q[1])]);
     if (layer('agents')) {
-      ctx.beginPath(); ctx.arc(X(q[0]), Y(q[1]), 4.5, 0, 2*Math.PI);
-      ctx.fillStyle = col(a); ctx.fill(); ctx.strokeStyle = '#000'; ctx.stroke();
+      ctx.beginPath(); ctx.arc(X(q[0]), Y(q[1]), AGENT_R, 0, 2*Math.PI);
+      ctx.fillStyle = col(a); ctx.fill();
+      if (AGENT_R >= 2.5) { ctx.strokeStyle = '#000'; ctx.stroke(); }
       if (layer('coverage')) {
         ctx.beginPath(); ctx.arc(X(q[0]), Y(q[1]), D.sensor_radius*scale, 0, 2*Math.PI);
         ctx.strokeStyle = col(a); ctx.globalAlpha = 0.5; ctx.stroke(); ctx.globalAlpha = 1;
@@ -188,7 +200,8 @@ play.addEventListener('click', function(){
   var el = document.getElementById('layer-' + name); if (el) { el.addEventListener('change', draw); } });
 window.ergocoverView = {
   setFrame: setFrame, frame: function(){ return frame; }, frames: F,
-  agentPixels: function(){ return drawn; }, playing: function(){ return timer !== null; }
+  agentPixels: function(){ return drawn; }, playing: function(){ return timer !== null; },
+  agentRadius: AGENT_R, seenShare: seenShare
 };
 setFrame(F - 1);
 })();
