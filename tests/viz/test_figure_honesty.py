@@ -17,7 +17,7 @@ from test_animation import synthetic
 
 import ergocover
 from ergocover.sim.results import Result, load_result, save_result
-from ergocover.viz import style
+from ergocover.viz import density, style
 from ergocover.viz.animation import _Scene
 from ergocover.viz.figures import draw_snapshot, draw_snapshot_3d, plot_snapshots
 from ergocover.viz.shapes import circle_margins
@@ -102,7 +102,7 @@ def test_the_target_density_is_drawn_with_a_colour_bar(office: Result) -> None:
     colour bar; a uniform target (shapes-mixed) draws nothing and has no colour bar."""
     drawn = plot_snapshots(office, pyplot=False)
     bar = drawn.colorbar
-    assert bar is not None and bar.ax.get_ylabel() == style.DENSITY_LABEL
+    assert bar is not None and bar.ax.get_ylabel() == density.DENSITY_LABEL
     image = drawn.panels[0][0].density
     assert image is not None and bar.mappable is image
     values = np.asarray(image.get_array())  # (y, x) cells of the 20 m x 15 m floor, 200 x 200

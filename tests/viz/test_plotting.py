@@ -22,6 +22,7 @@ from ergocover.api import prepare
 from ergocover.sim.engine import StopFlag, simulate
 from ergocover.sim.results import Result, load_result
 from ergocover.viz.animation import _Scene
+from ergocover.viz.density import background_density
 from ergocover.viz.figures import (
     draw_snapshot,
     plot_all,
@@ -29,7 +30,7 @@ from ergocover.viz.figures import (
     plot_snapshots,
     snapshot_indices,
 )
-from ergocover.viz.style import agent_colors, background_density
+from ergocover.viz.style import agent_colors
 
 
 def test_snapshot_contents() -> None:

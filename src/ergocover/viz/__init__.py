@@ -6,9 +6,10 @@ figures
     Trajectory snapshots (figures 3, 4, 7, 9) and phi(t) (figures 5, 6, 8, 10).
 animation
     ``animation.mp4`` (H.264) or ``animation.gif``.
-style, shapes
-    What the figures and the animation share (colours, obstacles, the background); shaped
-    obstacles and maps (outlines, keep-out curves, the map image).
+style, shapes, density
+    What the figures and the animation share (colours, obstacles, units, marker sizes); shaped
+    obstacles and maps (outlines, keep-out curves, the map image); the target density (its
+    image, colour map and colour bar label).
 view, report
     ``view.html`` (one run, interactive) and ``report.html`` (a sweep), self-contained pages.
 _svg

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from ergocover.core.errors import OutputError
 from ergocover.sim.results import Result, atomic_write, load_result, publish
-from ergocover.viz import shapes, style
+from ergocover.viz import density, shapes, style
 
 FORMATS = ("mp4", "gif")
 VIDEO_HINT = "pip install ergocover[video]"
@@ -363,14 +363,14 @@ class _Scene:
         self.circles, self.trails, self.agents = main.circles, main.trails, main.agents
 
         # the target density (not drawn if uniform) and its colour bar under the legend
-        self.density: Any = style.add_density(main.ax, result, zorder=0)
+        self.density: Any = density.add_density(main.ax, result, zorder=0)
         self.colorbar: Any = None
         if self.density is not None and layout.colorbar is not None:
             cax = fig.add_axes(layout.colorbar)
             self.colorbar = fig.colorbar(self.density, cax=cax, orientation="horizontal")
             self.colorbar.ax.tick_params(labelsize=6 * fs, length=2, pad=1)
             self.colorbar.locator = MaxNLocator(4)
-            cax.set_title(style.DENSITY_LABEL, fontsize=7 * fs, pad=2)
+            cax.set_title(density.DENSITY_LABEL, fontsize=7 * fs, pad=2)
 
         self.active = result.agent_active
         self.was_active = (

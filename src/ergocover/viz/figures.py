@@ -39,7 +39,7 @@ import numpy as np
 
 from ergocover.core.errors import OutputError
 from ergocover.sim.results import Result, atomic_write
-from ergocover.viz import shapes, style
+from ergocover.viz import density, shapes, style
 
 _DPI = 110
 
@@ -227,7 +227,7 @@ def draw_snapshot(
     panel = PanelArtists(ax=ax, index=index, t=float(result.t[index]), projection=projection)
     colors = style.agent_colors(result.positions.shape[1])
     if result.ndim == 2:
-        panel.density = style.add_density(ax, result, zorder=0)
+        panel.density = density.add_density(ax, result, zorder=0)
     centers = result.obstacle_centers[index]
     past = result.obstacle_centers[: index + 1]
     radii = result.obstacle_radii
@@ -549,7 +549,7 @@ def plot_snapshots(
         colorbar = fig.colorbar(
             image, ax=list(grid.ravel()), shrink=0.65, fraction=0.04, pad=0.02, aspect=22
         )
-        colorbar.set_label(style.DENSITY_LABEL)
+        colorbar.set_label(density.DENSITY_LABEL)
     # the marker sizes follow the axes' scale: measure it again once the layout is done
     fig.draw_without_rendering()
     for p in flat:

@@ -25,8 +25,8 @@ import yaml
 from ergocover.core.errors import OutputError
 from ergocover.sim.coverage import CoverageGrid, coverage_curve, shape_blocker
 from ergocover.sim.results import Result, atomic_write, load_result
+from ergocover.viz import density, style
 from ergocover.viz import shapes as viz_shapes
-from ergocover.viz import style
 from ergocover.viz._svg import esc
 
 VIEW_FILE = "view.html"
@@ -216,7 +216,7 @@ def _density_payload(result: Result) -> dict[str, Any] | None:
     run's summed over z. ``None`` without a density."""
     if result.density_grid is None:
         return None
-    d = style.background_density(result) if result.ndim == 2 else None
+    d = density.background_density(result) if result.ndim == 2 else None
     if d is None:
         d = np.asarray(result.density_grid, dtype=float)
         if d.ndim == 3:
