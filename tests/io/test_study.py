@@ -284,3 +284,26 @@ def test_the_builtin_tiny_sweep_runs(tmp_path: Path) -> None:
     rows = run_sweep(expand(spec, base), tmp_path, workers=0, spec=spec)
     assert len(rows) == 10 and all(r["status"] == "ok" for r in rows)
     assert {r["method"] for r in rows} == set(METHODS)
+
+
+@pytest.mark.parametrize("engine", ["numpy", "numba", "auto"])
+def test_each_row_names_the_engine_it_ran_on(engine: str) -> None:
+    """The time per step is the time of an engine: every row says which (``auto`` resolved as
+    the CLI reports it; the peers always run numpy)."""
+    if engine == "numba":
+        pytest.importorskip("numba", reason="the numba engine needs the numba package")
+    from ergocover.io.build import build_problem
+    from ergocover.io.loading import scenario_from_dict
+
+    for point in expand(_small())[:2]:  # ergodic, hedac
+        scenario = {**point.scenario, "simulation": {**point.scenario["simulation"]}}
+        scenario["simulation"]["engine"] = engine
+        point = type(point)(**{**point.__dict__, "scenario": scenario})
+        row, _ = run_point(point)
+        assert row["status"] == "ok", row["error"]
+        expected = build_problem(scenario_from_dict(scenario, "run")).controller
+        resolved = getattr(expected, "kernel", "numpy")
+        assert row["engine"] == (resolved if point.method == "ergodic" else "numpy")
+        if point.method == "ergodic" and engine != "auto":
+            assert row["engine"] == engine
+    assert "engine" in TIMING_COLUMNS  # where the run happened decides what auto resolves to

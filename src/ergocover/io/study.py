@@ -18,8 +18,9 @@ and writes, atomically and every few seconds as runs finish:
 
 Rows are keyed by ``run_id`` (a hash of everything the run depends on), so running the same
 sweep into the same folder again skips the finished runs; ``retry_failed`` runs the failed ones
-again. The columns in :data:`TIMING_COLUMNS` (wall times, worker) are the only ones that depend
-on where and when a run happened.
+again. The columns in :data:`TIMING_COLUMNS` (wall times, worker, and ``engine``: the step
+kernel ``simulation.engine: auto`` resolved to, which the time per step is the time of) are the
+only ones that depend on where and when a run happened.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from typing import IO, Any
 import numpy as np
 import yaml
 
+from ergocover.control.blocks import kernel_of
 from ergocover.core.errors import ConfigurationError, ErgocoverError, OutputError
 from ergocover.io.build import build_problem
 from ergocover.io.loading import scenario_from_dict
@@ -54,7 +56,14 @@ RUNS_FILE = "runs.parquet"
 CURVES_FILE = "curves.parquet"
 CSV_FILE = "runs.csv"
 SWEEP_FILE = "sweep.yaml"
-TIMING_COLUMNS = ("wall_time_s", "time_per_step_us", "run_wall_s", "run_cpu_s", "worker")
+TIMING_COLUMNS = (
+    "wall_time_s",
+    "time_per_step_us",
+    "engine",
+    "run_wall_s",
+    "run_cpu_s",
+    "worker",
+)
 # The table is rewritten at most this often while runs finish (and always at the end).
 _FLUSH_SECONDS = 2.0
 
@@ -184,6 +193,8 @@ def run_point(
                 "stuck_events": int(summary.stuck_events),
                 "wall_time_s": float(summary.wall_time_s),
                 "time_per_step_us": float(summary.time_per_step_us),
+                # the step kernel that ran ("auto" resolved), as the CLI reports it
+                "engine": kernel_of(problem.controller),
             }
         )
         curves.update(
