@@ -298,3 +298,30 @@ def test_view_agent_disks_follow_the_keep_out(
     page, errors, _ = _open(browser, write_view(tmp_path / "r"))
     assert page.evaluate("window.ergocoverView.agentRadius") == pytest.approx(radius)
     assert errors == []
+
+
+def test_report_names_engines_shows_few_runs_as_points_and_the_safety_layer(
+    browser: Any, tmp_path: Path
+) -> None:
+    """A constructed table of 3 runs per method (ours on numba, the peers on numpy, coverage
+    just below 1): what the page shows, as a reader sees it."""
+    from test_report import MIXED, sweep_folder
+
+    page, errors, _ = _open(browser, write_report(sweep_folder(tmp_path / "s", MIXED)))
+    head = page.locator("#summary-table thead th").all_inner_texts()
+    engine = head.index("engine")
+    assert head[engine + 1] == "time per step (us)"
+    rows = page.locator("#summary-table tbody tr")
+    cells = [rows.nth(i).locator("td").all_inner_texts() for i in range(rows.count())]
+    assert [(c[0], c[engine]) for c in cells] == list(MIXED.items())
+    coverage = head.index("coverage at T")
+    assert all(not c[coverage].startswith("1 ") for c in cells)
+    points = page.locator("svg#fig-phi-final circle.point")
+    assert points.count() == 9 and page.locator("svg#fig-phi-final polygon.violin").count() == 0
+    assert all(points.nth(i).is_visible() for i in range(points.count()))
+    notes = page.locator("svg#fig-time-per-step-us text.category-note").all_inner_texts()
+    assert notes == list(MIXED.values())
+    assert page.locator("#engine-note").is_visible()
+    peer = page.locator("#peer-note")
+    assert peer.is_visible() and "safety layer" in peer.inner_text()
+    assert errors == []

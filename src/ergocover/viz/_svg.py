@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import html
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,6 +22,8 @@ METHOD_COLORS = {
     "lawnmower": "#9467bd",
     "random-walk": "#ff7f0e",
 }
+#: Below this many values a violin shows the values as points, not a smoothed density.
+POINTS_BELOW = 10
 _FALLBACK = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 
 
@@ -47,6 +49,38 @@ def fmt(value: float, digits: int = 3) -> str:
     if a >= 10**digits:
         return f"{value:.0f}"
     return f"{value:.{digits}g}"
+
+
+def fmt_share(value: float, scale: float = 1.0, digits: int = 4) -> str:
+    """A share in ``[0, 1]`` (times ``scale``: 100 for a percentage) that never rounds to its
+    ends: ``"1"`` (``"100"``) only when the share is exactly 1, ``"0"`` only when it is 0.
+
+    Parameters
+    ----------
+    value
+        The share.
+    scale
+        What a share of 1 shows as (1, or 100 for a percentage).
+    digits
+        Significant digits; a share just below 1 is cut (floored) at this many instead of
+        rounded up: 0.99996 shows as ``0.9999``.
+
+    Returns
+    -------
+    str
+        The number, or ``n/a`` for NaN.
+    """
+    if value is None or not math.isfinite(value):
+        return "n/a"
+    if value == 0 or value == 1:
+        return f"{value * scale:g}"
+    v = value * scale
+    text = f"{v:.{digits}g}"
+    if 0 < value < 1 and float(text) >= scale:  # would show the full share
+        decimals = digits - math.floor(math.log10(scale))
+        cut = math.floor(v * 10**decimals) / 10**decimals
+        text = f"{cut:.{decimals}f}"
+    return text
 
 
 def nice_ticks(lo: float, hi: float, count: int = 5) -> list[float]:
@@ -91,6 +125,10 @@ class Axes:
         Data ranges (positive for a log axis).
     xlog, ylog
         Logarithmic axes.
+    categories
+        Names of the ticks ``0, 1, ...`` of a categorical x axis.
+    category_notes
+        A second, smaller line under each category (e.g. the engine a method ran on).
     """
 
     xlim: tuple[float, float]
@@ -103,6 +141,7 @@ class Axes:
     xlabel: str = ""
     ylabel: str = ""
     categories: Sequence[str] = ()
+    category_notes: Sequence[str] = ()
     margin: tuple[int, int, int, int] = (34, 16, 46, 64)  # top, right, bottom, left
     parts: list[str] = field(default_factory=list)
 
@@ -155,12 +194,22 @@ class Axes:
         )
 
     def violin(
-        self, x: float, values: ArrayLike, color: str, name: str, half: float = 0.38
+        self,
+        x: float,
+        values: ArrayLike,
+        color: str,
+        name: str,
+        half: float = 0.38,
+        number: Callable[[float], str] = fmt,
     ) -> None:
-        """A violin (Gaussian kernel density, in log space on a log axis) with a box inside.
+        """A violin (Gaussian kernel density, in log space on a log axis) with a box inside;
+        below :data:`POINTS_BELOW` values the values themselves as points instead of a density.
 
         The box marks the quartiles of the values (the table's); the density is smoothed in
-        log space on a log axis.
+        log space on a log axis. A density of a handful of runs would draw a shape the data do
+        not have, so with fewer than :data:`POINTS_BELOW` values each one is a dot
+        (``circle.point``, spread across the box's width in the values' order) over the box.
+        ``number`` formats the values of the tooltips (:func:`fmt_share` for shares).
         """
         v = np.asarray(values, float)
         v = v[np.isfinite(v)]
@@ -174,7 +223,7 @@ class Axes:
         vals = np.percentile(v, [0, 25, 50, 75, 100])
         lo, hi = float(s.min()), float(s.max())
         spread = hi - lo
-        if v.size > 1 and spread > 0:
+        if v.size >= POINTS_BELOW and spread > 0:
             bw = 1.06 * max(float(np.std(s)), spread / 50) * v.size ** (-0.2)
             grid = np.linspace(lo, hi, 60)  # cut at the data, as the box whiskers
             dens = np.exp(-0.5 * ((grid[:, None] - s[None]) / bw) ** 2).sum(axis=1)
@@ -191,15 +240,25 @@ class Axes:
         y25, y50, y75 = self.py(vals[1]), self.py(vals[2]), self.py(vals[3])
         xc = self.px(x)
         self.parts.append(
-            f'<g class="box" data-name="{esc(name)}" data-median="{vals[2]:.6g}" '
+            f'<g class="box" data-name="{esc(name)}" data-median="{float(vals[2])!r}" '
             f'data-n="{v.size}"><line x1="{xc:.1f}" x2="{xc:.1f}" y1="{self.py(vals[0]):.1f}" '
             f'y2="{self.py(vals[4]):.1f}" stroke="{color}"/><rect x="{x0:.1f}" '
             f'y="{min(y25, y75):.1f}" width="{x1 - x0:.1f}" height="{abs(y25 - y75):.1f}" '
             f'fill="white" stroke="{color}" stroke-width="1.5"/><line x1="{x0:.1f}" '
             f'x2="{x1:.1f}" y1="{y50:.1f}" y2="{y50:.1f}" stroke="{color}" stroke-width="2.5"/>'
-            f"<title>{esc(name)}: median {fmt(vals[2])}, IQR {fmt(vals[1])} to {fmt(vals[3])}"
+            f"<title>{esc(name)}: median {number(vals[2])}, IQR {number(vals[1])} to "
+            f"{number(vals[3])}"
             f", n = {v.size}</title></g>"
         )
+        if v.size < POINTS_BELOW:
+            offsets = np.linspace(-w, w, v.size + 2)[1:-1]
+            self.parts.extend(
+                f'<circle class="point" data-name="{esc(name)}" data-value="{float(value)!r}" '
+                f'cx="{self.px(x + dx):.1f}" cy="{self.py(float(value)):.1f}" r="3" '
+                f'fill="{color}" stroke="white" stroke-width="0.8"><title>{esc(name)}: '
+                f"{number(float(value))}</title></circle>"
+                for dx, value in zip(offsets, v)
+            )
 
     def bar(self, x: float, height: float, color: str, name: str, half: float = 0.3) -> None:
         """A bar from the axis floor to ``height``."""
@@ -240,6 +299,11 @@ class Axes:
                 out.append(
                     f'<text x="{self.px(i):.1f}" y="{h - bottom + 16}" text-anchor="middle" '
                     f'class="tick">{esc(c)}</text>'
+                )
+            for i, note in enumerate(self.category_notes):
+                out.append(
+                    f'<text x="{self.px(i):.1f}" y="{h - bottom + 29}" text-anchor="middle" '
+                    f'class="tick category-note" data-index="{i}">{esc(note)}</text>'
                 )
         else:
             xt = log_ticks(*self.xlim) if self.xlog else nice_ticks(*self.xlim)

@@ -5,6 +5,11 @@ the time to 90 % coverage and of the time per step (violins with a box of the qu
 the median and interquartile band of ``phi(t)`` and ``coverage(t)``, the collision rates, and a
 table of medians with interquartile ranges. Charts are inline SVG and the only script (method
 toggles) is inline: the file opens offline, from anywhere.
+
+The page does not mislead: with fewer than :data:`~ergocover.viz._svg.POINTS_BELOW` runs a
+violin shows its runs as points; shares never round to 0 or 1; the table names each method's
+step engine (``engine``) and the page says when the times per step mix engines; and it says
+that the peer methods move behind ergocover's safety layer.
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from numpy.typing import NDArray
 from ergocover.core.errors import OutputError
 from ergocover.io.study import CURVES_FILE, RUNS_FILE, read_rows
 from ergocover.sim.results import atomic_write
-from ergocover.viz._svg import Axes, color_of, data_range, esc, fmt, legend
+from ergocover.viz._svg import Axes, color_of, data_range, esc, fmt, fmt_share, legend
 
 REPORT_FILE = "report.html"
 METHOD_ORDER = ("ergodic", "hedac", "mezic2011", "lawnmower", "random-walk")
@@ -34,6 +39,10 @@ DISTRIBUTIONS = (
     ("t_cov90", "Time to 90 % coverage", "t (s)", False),
     ("time_per_step_us", "Time per step", "microseconds", True),
 )
+# columns that are shares in [0, 1]: shown so that they never round to 0 or 1
+SHARES = frozenset({"coverage_final"})
+# what a row without an ``engine`` column (a table of an older version) says
+UNKNOWN_ENGINE = "unknown"
 
 _CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:24px;color:#222}
@@ -113,7 +122,9 @@ def method_summary(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         ``runs``, ``failed``, ``<metric>`` = ``(median, q25, q75, n)`` for the metrics of
         :data:`DISTRIBUTIONS`, ``t90_reached`` (share of runs reaching 90 %), ``collision_rate``
         (share of runs with a sample inside an obstacle or two agents closer than twice their
-        radius), ``inside_samples``, ``min_clearance`` and ``min_agent_distance``.
+        radius), ``inside_samples``, ``min_clearance``, ``min_agent_distance`` and
+        ``engines`` (the step engines its successful runs ran on, sorted: ``"numba"``, the
+        compiled kernel, or ``"numpy"``; :data:`UNKNOWN_ENGINE` for rows that do not say).
     """
     names = _methods(rows)
     out = []
@@ -135,8 +146,14 @@ def method_summary(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         entry["min_agent_distance"] = (
             float(np.nanmin(dmin)) if np.isfinite(dmin).any() else math.nan
         )
+        entry["engines"] = _engines(ok)
         out.append(entry)
     return out
+
+
+def _engines(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The step engines the rows ran on, sorted (:data:`UNKNOWN_ENGINE` for a row without)."""
+    return sorted({str(r.get("engine") or UNKNOWN_ENGINE) for r in rows})
 
 
 def _methods(rows: Sequence[dict[str, Any]]) -> list[str]:
@@ -169,6 +186,12 @@ def _distribution_figure(
     values = {m: _column([r for r in ok if r.get("method") == m], col) for m in names}
     allv = np.concatenate([v for v in values.values()] or [np.zeros(0)])
     lo, hi = data_range(allv, log=log)
+    # a time is the time of an engine: say under each method which one ran
+    notes = (
+        [" + ".join(_engines([r for r in ok if r.get("method") == m])) for m in names]
+        if col == "time_per_step_us"
+        else []
+    )
     ax = Axes(
         (-0.6, len(names) - 0.4),
         (lo, hi),
@@ -176,9 +199,11 @@ def _distribution_figure(
         title=title,
         ylabel=label,
         categories=names,
+        category_notes=notes,
     )
+    number = fmt_share if col in SHARES else fmt
     for i, m in enumerate(names):
-        ax.violin(i, values[m], color_of(m, i), m)
+        ax.violin(i, values[m], color_of(m, i), m, number=number)
     if not np.isfinite(allv).any():
         ax.note("no run has a value (e.g. none reached 90 %)")
     return ax.svg(f"fig-{col.replace('_', '-')}")
@@ -229,11 +254,17 @@ def _collision_figure(summary: list[dict[str, Any]], names: list[str]) -> str:
     return ax.svg("fig-collisions")
 
 
-def _cell(q: tuple[float, float, float, int]) -> str:
+def _cell(q: tuple[float, float, float, int], share: bool = False) -> str:
     med, a, b, n = q
     if n == 0:
         return '<td class="num">n/a</td>'
-    return f'<td class="num">{fmt(med)} <small>[{fmt(a)}, {fmt(b)}]</small></td>'
+    f = fmt_share if share else fmt
+    return f'<td class="num">{f(med)} <small>[{f(a)}, {f(b)}]</small></td>'
+
+
+def _percent(share: float) -> str:
+    text = fmt_share(share, 100.0)
+    return text if text == "n/a" else f"{text} %"
 
 
 def _table(summary: list[dict[str, Any]]) -> str:
@@ -241,24 +272,64 @@ def _table(summary: list[dict[str, Any]]) -> str:
         "<tr><th>method</th><th>runs</th><th>failed</th><th>phi(T)</th>"
         "<th>coverage at T</th><th>time to 90 % (s)</th><th>reached 90 %</th>"
         "<th>collision rate</th><th>min clearance</th><th>min agent distance</th>"
-        "<th>time per step (us)</th></tr>"
+        "<th>engine</th><th>time per step (us)</th></tr>"
     )
     body = []
     for s in summary:
         body.append(
             f'<tr data-name="{esc(s["method"])}"><td>{esc(s["method"])}</td>'
             f'<td class="num">{s["runs"]}</td><td class="num">{s["failed"]}</td>'
-            f"{_cell(s['phi_final'])}{_cell(s['coverage_final'])}{_cell(s['t_cov90'])}"
-            f'<td class="num">{fmt(100 * s["t90_reached"])} %</td>'
-            f'<td class="num">{fmt(100 * s["collision_rate"])} %</td>'
+            f"{_cell(s['phi_final'])}{_cell(s['coverage_final'], share=True)}"
+            f"{_cell(s['t_cov90'])}"
+            f'<td class="num">{_percent(s["t90_reached"])}</td>'
+            f'<td class="num">{_percent(s["collision_rate"])}</td>'
             f'<td class="num">{fmt(s["min_clearance"])}</td>'
             f'<td class="num">{fmt(s["min_agent_distance"])}</td>'
+            f'<td class="engine">{esc(" + ".join(s["engines"]))}</td>'
             f"{_cell(s['time_per_step_us'])}</tr>"
         )
     return (
         f'<table id="summary-table"><thead>{head}</thead><tbody>{"".join(body)}</tbody></table>'
         "<p class='meta'>Medians with the interquartile range [25 %, 75 %] over the successful "
-        "runs; time to 90 % over the runs that reached it.</p>"
+        "runs; time to 90 % over the runs that reached it; shares are never rounded to 0 or 1 "
+        "(0.99996 shows as 0.9999). The engine is the step kernel the runs ran on: numba, the "
+        "compiled kernel, or numpy.</p>"
+    )
+
+
+def _engine_note(rows: Sequence[dict[str, Any]], names: list[str]) -> str:
+    """What the time-per-step figures compare: one engine for all, or which ran on which."""
+    ok = [r for r in rows if r.get("status") == "ok"]
+    every = _engines(ok)
+    if len(every) == 1:
+        return (
+            f"<p class='meta' id='engine-note'>Every run stepped on the same engine "
+            f"({esc(every[0])}): the times per step compare the methods.</p>"
+        )
+    per = "; ".join(
+        f"{esc(m)}: {esc(' + '.join(_engines([r for r in ok if r.get('method') == m])))}"
+        for m in names
+    )
+    return (
+        "<p class='meta' id='engine-note'><b>The times per step mix engines</b> ("
+        f"{per}): numba is the compiled kernel, numpy the array code, so the times compare "
+        "engines as well as methods. Set <code>simulation.engine: numpy</code> in the sweep's "
+        "<code>set</code> to time every method on the same engine.</p>"
+    )
+
+
+def _peer_note(names: list[str]) -> str:
+    """The peers move behind our safety layer: their safety figures are the layer's."""
+    peers = [m for m in names if m != "ergodic"]
+    if not peers:
+        return ""
+    return (
+        "<p class='meta' id='peer-note'><b>The peer methods run behind ergocover's safety "
+        f"layer</b> ({esc(', '.join(peers))}): each proposes velocities, and the same "
+        "obstacle, wall and pair filters as the ergodic controller's adjust them before they "
+        "move. "
+        "Their collision rates and clearances are those of the layer, not of the methods as "
+        "published; their coverage and phi are those of the filtered motion.</p>"
     )
 
 
@@ -336,8 +407,9 @@ def build_report(out: Path, title: str | None = None) -> str:
         f"<h1>Sweep report: {esc(name)}</h1>"
         f"<p class='meta'>{len(rows)} runs ({len(ok)} ok, {len(failed)} failed), "
         f"{len(names)} methods; folder {esc(out.resolve())}; written {stamp}.</p>"
-        f"<div id='methods'>{legend(names)}</div>"
-        f"<h2>Distributions and time courses</h2><div class='grid'>{figs}</div>"
+        f"<div id='methods'>{legend(names)}</div>{_peer_note(names)}"
+        f"<h2>Distributions and time courses</h2>{_engine_note(rows, names)}"
+        f"<div class='grid'>{figs}</div>"
         f"<h2>Medians</h2>{_table(summary)}"
         f"<h2>Failed runs</h2><div id='failures'>{fail_html}</div>"
         f"<script>{_JS}</script></body></html>"
