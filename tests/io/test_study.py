@@ -307,3 +307,23 @@ def test_each_row_names_the_engine_it_ran_on(engine: str) -> None:
         if point.method == "ergodic" and engine != "auto":
             assert row["engine"] == engine
     assert "engine" in TIMING_COLUMNS  # where the run happened decides what auto resolves to
+
+
+def test_a_failed_first_row_keeps_every_column(tmp_path: Path) -> None:
+    """pyarrow takes a table's columns from its first row: a failed first run (no metrics)
+    dropped the metrics and the engine of every other row."""
+    rows = [
+        {"run_id": "a", "index": 0, "status": "failed", "error": "boom"},
+        {
+            "run_id": "b",
+            "index": 1,
+            "status": "ok",
+            "error": "",
+            "phi_final": 0.1,
+            "engine": "numba",
+        },
+    ]
+    _write_parquet(tmp_path / "runs.parquet", rows)
+    back = read_rows(tmp_path)
+    assert back[1] == rows[1]
+    assert back[0] == {**rows[0], "phi_final": None, "engine": None}

@@ -234,16 +234,23 @@ def _arrow(module: str) -> Any:
         ) from None
 
 
+def _table(pa: Any, rows: list[dict[str, Any]]) -> Any:
+    """The rows as a pyarrow table with every column any row has, in order of first appearance
+    (``Table.from_pylist`` takes the first row's keys only: a failed first run, which has no
+    metrics, dropped every metric column of the sweep); missing cells are null."""
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    return pa.Table.from_pylist([{k: r.get(k) for k in columns} for r in rows])
+
+
 def _write_parquet(path: Path, rows: list[dict[str, Any]]) -> None:
     pa, pq = _arrow("pyarrow"), _arrow("pyarrow.parquet")
-    table = pa.Table.from_pylist(rows)
+    table = _table(pa, rows)
     atomic_write(path, lambda fh: pq.write_table(table, fh))
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     pa, pcsv = _arrow("pyarrow"), _arrow("pyarrow.csv")
-
-    table = pa.Table.from_pylist(rows)
+    table = _table(pa, rows)
 
     def writer(fh: Any) -> None:
         buf = io.BytesIO()
