@@ -285,3 +285,46 @@ def test_the_builtin_tiny_sweep_runs(tmp_path: Path) -> None:
     rows = run_sweep(expand(spec, base), tmp_path, workers=0, spec=spec)
     assert len(rows) == 10 and all(r["status"] == "ok" for r in rows)
     assert {r["method"] for r in rows} == set(METHODS)
+
+
+@pytest.mark.parametrize("engine", ["numpy", "numba", "auto"])
+def test_each_row_names_the_engine_it_ran_on(engine: str) -> None:
+    """The time per step is the time of an engine: every row says which (``auto`` resolved as
+    the CLI reports it; the peers always run numpy)."""
+    if engine == "numba":
+        pytest.importorskip("numba", reason="the numba engine needs the numba package")
+    from ergocover.io.build import build_problem
+    from ergocover.io.loading import scenario_from_dict
+
+    for point in expand(_small())[:2]:  # ergodic, hedac
+        scenario = {**point.scenario, "simulation": {**point.scenario["simulation"]}}
+        scenario["simulation"]["engine"] = engine
+        point = type(point)(**{**point.__dict__, "scenario": scenario})
+        row, _ = run_point(point)
+        assert row["status"] == "ok", row["error"]
+        expected = build_problem(scenario_from_dict(scenario, "run")).controller
+        resolved = getattr(expected, "kernel", "numpy")
+        assert row["engine"] == (resolved if point.method == "ergodic" else "numpy")
+        if point.method == "ergodic" and engine != "auto":
+            assert row["engine"] == engine
+    assert "engine" in TIMING_COLUMNS  # where the run happened decides what auto resolves to
+
+
+def test_a_failed_first_row_keeps_every_column(tmp_path: Path) -> None:
+    """pyarrow takes a table's columns from its first row: a failed first run (no metrics)
+    dropped the metrics and the engine of every other row."""
+    rows = [
+        {"run_id": "a", "index": 0, "status": "failed", "error": "boom"},
+        {
+            "run_id": "b",
+            "index": 1,
+            "status": "ok",
+            "error": "",
+            "phi_final": 0.1,
+            "engine": "numba",
+        },
+    ]
+    _write_parquet(tmp_path / "runs.parquet", rows)
+    back = read_rows(tmp_path)
+    assert back[1] == rows[1]
+    assert back[0] == {**rows[0], "phi_final": None, "engine": None}

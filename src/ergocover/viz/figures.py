@@ -12,14 +12,18 @@ What is drawn, and why:
   themselves (polygons, rectangles, ellipses; boxes and ellipsoids in 3-D) with their keep-out
   curve dashed, and a map's blocked cells as a grey image (:mod:`ergocover.viz.shapes`); the
   axes are in the result's frame (a map's);
-* the low-density region (grey) of the target as if no obstacle were there (the stored density
-  grid is masked where the obstacles *started*; drawing it as it is would show phantom
-  obstacles where moving ones began);
+* the target density (light to darker green, with a colour bar; 1 is its mean) as if no
+  obstacle were there (the stored density grid is masked where the obstacles *started*;
+  drawing it as it is would show phantom obstacles where moving ones began); a uniform target
+  is not drawn;
 * agent trails, a square at each start and a disk at the current position, a grey cross for an
-  agent that failed; one distinct colour per agent;
+  agent that failed; one distinct colour per agent; with a pair keep-out the markers are no
+  larger than it at the axes' scale (with a floor, so that they stay visible);
 * every recorded sample inside an obstacle as a red ``x`` (the point of figure 4);
-* 3-D runs as three labelled projections (x-y, x-z, y-z) and a 3-D view;
-* a legend, and a red note in the title of a partial run.
+* 3-D runs as three labelled projections (x-y, x-z, y-z) and a 3-D view, where each sphere's
+  keep-out is its dashed outline;
+* axis labels with units where the scenario has them (a map's metres);
+* a legend of what is drawn, and a red note in the title of a partial run.
 
 matplotlib is imported inside the functions, so importing this module stays cheap.
 """
@@ -35,7 +39,7 @@ import numpy as np
 
 from ergocover.core.errors import OutputError
 from ergocover.sim.results import Result, atomic_write
-from ergocover.viz import shapes, style
+from ergocover.viz import density, shapes, style
 
 _DPI = 110
 
@@ -55,7 +59,8 @@ class PanelArtists:
     obstacles
         One patch per obstacle (a disk; a surface in the 3-D view).
     keepout
-        The dashed keep-out circles (one collection), or ``None``.
+        The dashed keep-out circles (one collection; in the 3-D view a list of the spheres'
+        dashed outlines), or ``None``.
     obstacle_paths
         Faint lines of the moving obstacles' paths.
     trails
@@ -63,8 +68,8 @@ class PanelArtists:
     starts, ends, failed, inside
         Scatter collections: start squares, current positions of active agents, crosses of
         failed agents, red ``x`` of samples inside obstacles (``None`` when empty).
-    low_density
-        The grey low-density image, or ``None``.
+    density
+        The target density image, or ``None`` (a uniform target, or a 3-D panel).
     shapes
         Faces and dashed keep-out curves of the shaped obstacles (polygons, ellipses, boxes).
     map_image
@@ -83,7 +88,7 @@ class PanelArtists:
     ends: Any = None
     failed: Any = None
     inside: Any = None
-    low_density: Any = None
+    density: Any = None
     shapes: list[Any] = field(default_factory=list)
     map_image: Any = None
 
@@ -102,12 +107,15 @@ class SnapshotArtists:
         The legend.
     title
         The figure title (its text ends with the partial-run note if the run is partial).
+    colorbar
+        The colour bar of the target density, or ``None`` when no panel draws it.
     """
 
     figure: Any
     panels: list[list[PanelArtists]]
     legend: Any
     title: Any
+    colorbar: Any = None
 
 
 @dataclass
@@ -211,7 +219,6 @@ def draw_snapshot(
         Every artist drawn.
     """
     from matplotlib.collections import PatchCollection
-    from matplotlib.colors import ListedColormap
 
     domain = result.require_domain()
     i, j = projection
@@ -220,22 +227,11 @@ def draw_snapshot(
     panel = PanelArtists(ax=ax, index=index, t=float(result.t[index]), projection=projection)
     colors = style.agent_colors(result.positions.shape[1])
     if result.ndim == 2:
-        grid = style.background_density(result)
-        if grid is not None:
-            low = style.low_density_mask(grid)
-            if low.any():
-                panel.low_density = ax.imshow(
-                    np.ma.masked_where(~low.T, np.ones_like(grid.T)),
-                    origin="lower",
-                    extent=(lo[0], lo[0] + lengths[0], lo[1], lo[1] + lengths[1]),
-                    cmap=ListedColormap([style.LOW_DENSITY_GREY]),
-                    interpolation="nearest",
-                    zorder=0,
-                )
+        panel.density = density.add_density(ax, result, zorder=0)
     centers = result.obstacle_centers[index]
     past = result.obstacle_centers[: index + 1]
     radii = result.obstacle_radii
-    margins = result.obstacle_margins
+    margins = shapes.circle_margins(result)
     for m, r in enumerate(radii):
         if np.ptp(past[:, m, i]) > 0 or np.ptp(past[:, m, j]) > 0:
             (line,) = ax.plot(past[:, m, i], past[:, m, j], color="red", alpha=0.2, lw=0.8)
@@ -290,8 +286,9 @@ def draw_snapshot(
     ax.set_xlim(lo[i], lo[i] + lengths[i])
     ax.set_ylim(lo[j], lo[j] + lengths[j])
     ax.set_aspect("equal")
-    ax.set_xlabel(style.AXIS_NAMES[i])
-    ax.set_ylabel(style.AXIS_NAMES[j])
+    ax.set_xlabel(style.axis_label(result, i))
+    ax.set_ylabel(style.axis_label(result, j))
+    fit_markers(panel, result)
     stamp = f"t = {result.t[index]:.3g}"
     if result.ndim == 3:
         names = f"{style.AXIS_NAMES[i]}-{style.AXIS_NAMES[j]}"
@@ -303,6 +300,10 @@ def draw_snapshot(
 
 def draw_snapshot_3d(ax: Any, result: Result, index: int) -> PanelArtists:
     """Draw a 3-D run up to record ``index`` on a 3-D ``Axes`` (``projection="3d"``).
+
+    The view is orthographic, so that a sphere's outline is a circle: each sphere's keep-out
+    (``radius + margin``) is drawn as its dashed outline for the view's angles (it does not
+    follow an interactive rotation). The axes are shrunk a little so that the z label fits.
 
     Parameters
     ----------
@@ -316,18 +317,28 @@ def draw_snapshot_3d(ax: Any, result: Result, index: int) -> PanelArtists:
     Returns
     -------
     PanelArtists
-        With ``projection=None``; ``obstacles`` holds the sphere surfaces.
+        With ``projection=None``; ``obstacles`` holds the sphere surfaces and ``keepout`` the
+        dashed outlines (a list of lines, or ``None``).
     """
     domain = result.require_domain()
     lengths = domain.lengths
     panel = PanelArtists(ax=ax, index=index, t=float(result.t[index]), projection=None)
     colors = style.agent_colors(result.positions.shape[1])
+    ax.set_proj_type("ortho")
     u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, np.pi, 12))
     sphere = np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)])
     for c, r in zip(result.obstacle_centers[index], result.obstacle_radii):
         x, y, z = (c[:, None, None] + r * sphere)[:3]
         surf = ax.plot_surface(x, y, z, color=style.OBSTACLE_FACE[:3], alpha=0.35, lw=0)
         panel.obstacles.append(surf)
+    margins = shapes.circle_margins(result)
+    if margins is not None and np.any(margins > 0):
+        edge = style.OBSTACLE_EDGE
+        panel.keepout = [
+            ax.plot(*_outline_3d(ax, c, float(r + m)), color=edge, lw=0.8, ls="--")[0]
+            for c, r, m in zip(result.obstacle_centers[index], result.obstacle_radii, margins)
+            if m > 0
+        ]
     world = shapes.world(result)
     if world is not None:
         from ergocover.viz.shapes import surfaces_3d
@@ -353,12 +364,69 @@ def draw_snapshot_3d(ax: Any, result: Result, index: int) -> PanelArtists:
     ax.set_xlim(0, lengths[0])
     ax.set_ylim(0, lengths[1])
     ax.set_zlim(0, lengths[2])
-    ax.set_box_aspect(lengths)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
+    ax.set_box_aspect(lengths, zoom=0.92)
+    ax.set_xlabel(style.axis_label(result, 0), labelpad=-2)
+    ax.set_ylabel(style.axis_label(result, 1), labelpad=-2)
+    ax.set_zlabel(style.axis_label(result, 2), labelpad=-2)
+    ax.tick_params(labelsize=8, pad=0)
+    fit_markers(panel, result)
     ax.set_title(f"3-D view, t = {result.t[index]:.3g}", fontsize=10)
     return panel
+
+
+def _outline_3d(ax: Any, center: Any, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The outline of a sphere seen from the camera of ``ax`` (orthographic): the circle of
+    ``radius`` around ``center`` perpendicular to the view direction."""
+    elev, azim = np.radians(ax.elev), np.radians(ax.azim)
+    eye = np.array([np.cos(elev) * np.cos(azim), np.cos(elev) * np.sin(azim), np.sin(elev)])
+    a = np.array([-np.sin(azim), np.cos(azim), 0.0])  # horizontal, perpendicular to the eye
+    b = np.cross(eye, a)
+    t = np.linspace(0.0, 2.0 * np.pi, 73)
+    pts = np.asarray(center, dtype=float)[:3, None] + radius * (
+        np.outer(a, np.cos(t)) + np.outer(b, np.sin(t))
+    )
+    return pts[0], pts[1], pts[2]
+
+
+def _points_per_unit_3d(ax: Any) -> float:
+    """Points per unit of length of a 3-D ``Axes`` (the largest over its three edges)."""
+    lo = np.array([ax.get_xlim()[0], ax.get_ylim()[0], ax.get_zlim()[0]])
+    hi = np.array([ax.get_xlim()[1], ax.get_ylim()[1], ax.get_zlim()[1]])
+    proj = np.asarray(ax.get_proj(), dtype=float)  # homogeneous: data -> the axes' 2-D plane
+    best = 0.0
+    for k in range(3):
+        end = lo.copy()
+        end[k] = hi[k]
+        w = proj @ np.stack([np.r_[lo, 1.0], np.r_[end, 1.0]], axis=1)  # (4, 2)
+        flat = (w[:2] / w[3]).T  # the two points in the axes' data plane
+        (x0, y0), (x1, y1) = ax.transData.transform(flat)
+        best = max(best, float(np.hypot(x1 - x0, y1 - y0)) / float(hi[k] - lo[k]))
+    return best * 72.0 / ax.figure.dpi
+
+
+def fit_markers(panel: PanelArtists, result: Result) -> None:
+    """Size the agent markers of ``panel`` from the run's pair keep-out and the axes' current
+    scale (:func:`~ergocover.viz.style.marker_points`); call again after a layout change.
+
+    Parameters
+    ----------
+    panel
+        A panel drawn by :func:`draw_snapshot` or :func:`draw_snapshot_3d`.
+    result
+        Its run.
+    """
+    ax = panel.ax
+    if panel.projection is None:
+        scale = _points_per_unit_3d(ax)
+    else:
+        ax.apply_aspect()
+        scale = style.points_per_unit(ax)
+    d = style.marker_points(result, scale)
+    size, lw = style.marker_style(d)
+    for art, k in ((panel.ends, 1.0), (panel.starts, 0.85), (panel.failed, 1.25)):
+        if art is not None:
+            art.set_sizes([size * k * k])
+            art.set_linewidths([lw if art is not panel.starts else min(1.2, 1.5 * lw)])
 
 
 # ---------------------------------------------------------------------------- whole figures
@@ -367,7 +435,6 @@ def _legend_for(panels: Sequence[PanelArtists]) -> list[Any]:
         margins=any(p.keepout is not None or p.shapes for p in panels),
         map_cells=any(p.map_image is not None for p in panels),
         obstacles=any(p.obstacles or p.shapes for p in panels),
-        low_density=any(p.low_density is not None for p in panels),
         inside=any(p.inside is not None for p in panels),
         obstacle_paths=any(p.obstacle_paths for p in panels),
         failed=any(p.failed is not None for p in panels),
@@ -382,7 +449,7 @@ def _new_figure(figsize: tuple[float, float], pyplot: bool) -> Any:
         return plt.figure(figsize=figsize, layout="constrained")
     from matplotlib.figure import Figure
 
-    return Figure(figsize=figsize, layout="constrained")
+    return Figure(figsize=figsize, layout="constrained", dpi=_DPI)  # the files' dpi: one layout
 
 
 def plot_snapshots(
@@ -476,7 +543,20 @@ def plot_snapshots(
             handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8
         )
     heading = fig.suptitle(text, **look)
-    return SnapshotArtists(figure=fig, panels=panels, legend=legend, title=heading)
+    colorbar = None
+    image = next((p.density for p in flat if p.density is not None), None)
+    if image is not None:
+        colorbar = fig.colorbar(
+            image, ax=list(grid.ravel()), shrink=0.65, fraction=0.04, pad=0.02, aspect=22
+        )
+        colorbar.set_label(density.DENSITY_LABEL)
+    # the marker sizes follow the axes' scale: measure it again once the layout is done
+    fig.draw_without_rendering()
+    for p in flat:
+        fit_markers(p, result)
+    return SnapshotArtists(
+        figure=fig, panels=panels, legend=legend, title=heading, colorbar=colorbar
+    )
 
 
 def plot_metric(result: Result, ax: Any = None, *, pyplot: bool = True) -> MetricArtists:

@@ -1,5 +1,6 @@
-"""What the figures and the animation share: colours, the obstacle drawing, the background
-density, the legend, titles, samples inside obstacles and agent events.
+"""What the figures and the animation share: colours, the obstacle drawing, axis labels with
+units, agent marker sizes, the legend, titles, samples inside obstacles and agent events (the
+target density's image and colour bar: :mod:`ergocover.viz.density`).
 
 matplotlib is imported inside the functions, so importing this module stays cheap.
 """
@@ -19,7 +20,6 @@ FloatArray = NDArray[np.float64]
 OBSTACLE_FACE = (0.85, 0.1, 0.1, 0.55)  # translucent, so paths crossing an obstacle show
 OBSTACLE_EDGE = (0.55, 0.0, 0.0, 1.0)
 INSIDE_COLOR = (0.8, 0.0, 0.0, 1.0)
-LOW_DENSITY_GREY = "0.82"
 AXIS_NAMES = "xyz"
 PROJECTIONS = ((0, 1), (0, 2), (1, 2))  # x-y, x-z, y-z
 PARTIAL_RED = "#c00000"
@@ -97,62 +97,122 @@ def keepout_patch(center: Any, radius: float, **kwargs: Any) -> Any:
     return Circle((float(center[0]), float(center[1])), float(radius), **style)
 
 
-def background_density(result: Result) -> FloatArray | None:
-    """The target density without the holes of the obstacles' starting positions.
-
-    ``density_grid`` is sampled at ``t = 0``, with the target masked (eq. 33) inside the
-    obstacles where they *started*. Drawn as it is, a moving obstacle leaves a phantom hole
-    where it began. The cells inside any obstacle at ``t = 0`` take the value of the nearest
-    cell outside, which gives the target as if no obstacle were there; the figures draw the
-    obstacles where they are on top of it.
+def length_unit(result: Result) -> str:
+    """The unit of the coordinates: ``"m"`` for a map scenario (maps are in metres), else
+    ``""`` (the paper's domains have no unit).
 
     Parameters
     ----------
     result
-        A 2-D result with a ``density_grid`` and a domain.
+        The run.
 
     Returns
     -------
-    numpy.ndarray or None
-        The filled grid, or ``None`` without a 2-D grid or domain.
+    str
     """
-    grid = result.density_grid
-    domain = result.domain
-    if grid is None or grid.ndim != 2 or domain is None or domain.ndim != 2:
-        return None
-    grid = np.asarray(grid, dtype=np.float64)
-    radii = result.obstacle_radii
-    if radii.size == 0:
-        return grid
-    axes = domain.cell_centres(grid.shape)
-    mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)  # (G0, G1, 2)
-    half_cell = 0.5 * float(np.hypot(*(np.asarray(domain.lengths) / grid.shape)))
-    c0 = result.obstacle_centers[0, :, :2] - np.asarray(frame_lower(result))
-    d2 = ((mesh[:, :, None, :] - c0[None, None, :, :]) ** 2).sum(axis=-1)
-    hole = np.any(d2 < (radii + half_cell) ** 2, axis=-1)
-    if not hole.any() or hole.all():
-        return grid
-    from scipy.ndimage import distance_transform_edt
+    if result.origin is not None:
+        return "m"
+    cache = result.__dict__.get("_viz_unit")
+    if cache is None:
+        import yaml
 
-    idx = distance_transform_edt(hole, return_distances=False, return_indices=True)
-    return np.asarray(grid[tuple(idx)], dtype=np.float64)
+        try:
+            data = yaml.safe_load(result.scenario_yaml) if result.scenario_yaml else None
+        except yaml.YAMLError:
+            data = None
+        cache = "m" if isinstance(data, dict) and data.get("map") is not None else ""
+        result.__dict__["_viz_unit"] = cache
+    return str(cache)
 
 
-def low_density_mask(grid: FloatArray) -> NDArray[np.bool_]:
-    """Cells below half the mean of the positive values (the "low-density region").
+def axis_label(result: Result, axis: int) -> str:
+    """The label of coordinate ``axis``: ``"x"``, or ``"x (m)"`` with a unit.
 
     Parameters
     ----------
-    grid
-        Density values.
+    result
+        The run.
+    axis
+        0, 1 or 2.
 
     Returns
     -------
-    numpy.ndarray
-        Boolean, the shape of ``grid`` (below 0.5 if no value is positive).
+    str
     """
-    mean = grid[grid > 0].mean() if np.any(grid > 0) else 1.0
-    return np.asarray(grid < 0.5 * mean)
+    unit = length_unit(result)
+    name = AXIS_NAMES[axis]
+    return f"{name} ({unit})" if unit else name
+
+
+#: Diameter (points, edge included) of an agent marker when nothing limits it, and the
+#: smallest one drawn.
+MARKER_POINTS = 5.5
+MARKER_FLOOR = 2.5
+
+
+def marker_points(result: Result, points_per_unit: float, default: float = MARKER_POINTS) -> float:
+    """The outer diameter (points) of an agent's marker: no larger than its keep-out.
+
+    With a pair keep-out ``D = agent_radius + agent_margin > 0`` (the summary's
+    ``agent_keepout``) no two agents come closer than ``D``, so disks of diameter ``D`` around
+    the agents never overlap: the marker is that disk at the axes' scale, at most ``default``
+    and at least :data:`MARKER_FLOOR` points (to stay visible; below it the markers of close
+    agents can overlap although the agents keep their distance).
+
+    Parameters
+    ----------
+    result
+        The run.
+    points_per_unit
+        Points per unit of length on the axes.
+    default
+        The diameter without a keep-out, and the largest.
+
+    Returns
+    -------
+    float
+        The diameter in points, edge included.
+    """
+    keep = result.summary.get("agent_keepout")
+    if not isinstance(keep, (int, float)) or not keep > 0 or not points_per_unit > 0:
+        return default
+    return float(np.clip(keep * points_per_unit, MARKER_FLOOR, default))
+
+
+def marker_style(diameter: float, edge: float = 0.8) -> tuple[float, float]:
+    """``(s, linewidths)`` of a scatter whose markers are ``diameter`` points across, edge
+    included (the edge thins with small markers so that the colour still shows).
+
+    Parameters
+    ----------
+    diameter
+        Outer diameter in points.
+    edge
+        The edge width of a full-size marker.
+
+    Returns
+    -------
+    (float, float)
+        The scatter's ``s`` (points squared) and edge width.
+    """
+    lw = min(edge, 0.12 * diameter)
+    return (max(diameter - lw, 0.5) ** 2, lw)
+
+
+def points_per_unit(ax: Any) -> float:
+    """Points per unit of length along the x axis of a 2-D ``Axes``, as it is laid out now.
+
+    Parameters
+    ----------
+    ax
+        The axes.
+
+    Returns
+    -------
+    float
+    """
+    (x0, _), (x1, _) = ax.transData.transform([(0.0, 0.0), (1.0, 0.0)])
+    return float(abs(x1 - x0) * 72.0 / ax.figure.dpi)
 
 
 def frame_lower(result: Result) -> tuple[float, ...]:
@@ -297,7 +357,6 @@ MAP_GREY = "0.55"
 def legend_handles(
     *,
     margins: bool,
-    low_density: bool,
     inside: bool,
     obstacle_paths: bool,
     failed: bool,
@@ -312,9 +371,9 @@ def legend_handles(
 
     Parameters
     ----------
-    margins, low_density, inside, obstacle_paths, failed, starts
-        Whether keep-out circles, the low-density region, samples inside obstacles, paths of
-        moving obstacles, failed agents and start markers are drawn.
+    margins, inside, obstacle_paths, failed, starts
+        Whether keep-out circles, samples inside obstacles, paths of moving obstacles, failed
+        agents and start markers are drawn. (The target density has its colour bar.)
     map_cells
         Whether a map's occupied cells are drawn (grey).
     obstacles
@@ -343,8 +402,6 @@ def legend_handles(
         )
     if obstacle_paths:
         out.append(Line2D([], [], color="red", alpha=0.35, lw=1.0, label="obstacle path"))
-    if low_density:
-        out.append(Patch(facecolor=LOW_DENSITY_GREY, label="low-density region"))
     out.append(Line2D([], [], color="0.3", lw=1.0, label=trail_label))
     if starts:
         out.append(Line2D([], [], ls="", marker="s", ms=5, mfc="white", mec="0.2", label="start"))
