@@ -319,7 +319,9 @@ def test_report_names_engines_shows_few_runs_as_points_and_the_safety_layer(
     points = page.locator("svg#fig-phi-final circle.point")
     assert points.count() == 9 and page.locator("svg#fig-phi-final polygon.violin").count() == 0
     assert all(points.nth(i).is_visible() for i in range(points.count()))
-    notes = page.locator("svg#fig-time-per-step-us text.category-note").all_inner_texts()
+    notes = page.locator(
+        "svg#fig-time-per-step-us text.category-note"
+    ).all_text_contents()  # SVG text has no innerText
     assert notes == list(MIXED.values())
     assert page.locator("#engine-note").is_visible()
     peer = page.locator("#peer-note")
