@@ -157,6 +157,24 @@ def ergodic_force(
 
 
 @dataclass
+class _World:
+    """What one step of :class:`SecondOrderController` sees (see ``_world``)."""
+
+    obs: ObstacleSet
+    scaling: SpeedScaling
+    centers: FloatArray
+    ovel: FloatArray | None
+    keep_centers: FloatArray
+    shapes: ShapeSet | None
+    s_off: FloatArray | None
+    s_vel: FloatArray | None
+    parked: FloatArray | None
+    with_parked: bool
+    kernel: Any
+    upper: FloatArray
+
+
+@dataclass
 class SecondOrderController:
     """Bounded-force ergodic coverage with obstacle avoidance, online step API.
 
@@ -1222,7 +1240,28 @@ class SecondOrderController:
         return reported_step(self, self._step, observation, fields)
 
     def _step(self, observation: Observation | None, /, **fields: Any) -> FloatArray:
-        """:meth:`step` before its report of steps not proven safe."""
+        """:meth:`step` before its report of steps not proven safe: the measured state checked,
+        the law with the braking filter (eq. 19-21, 30-32; compiled or numpy), then the pair
+        filter."""
+        ob, x, v = self._measured(observation, fields)
+        w = self._world(ob)
+        u_fast = None
+        if w.kernel is not None and not w.with_parked:
+            # None (and nothing changed) for a state the guard must act on: the numpy step
+            u_fast = self._step_compiled(x, v, w.centers, w.obs, w.ovel)
+        if u_fast is not None:
+            u, cornered = u_fast
+            w.keep_centers = w.centers if self.avoidance else w.centers[:0]
+        else:
+            u, cornered = self._numpy_step(x, v, w)
+        if self.agent_keepout > 0.0:
+            u = self._team_step(ob, x, v, u, w, cornered)
+        return u
+
+    def _measured(
+        self, observation: Observation | None, fields: dict[str, Any]
+    ) -> tuple[Observation, FloatArray, FloatArray]:
+        """The observation, its positions and velocities, checked (shapes, finite, team)."""
         ob = Observation.of(observation, **fields)
         x = ob.positions
         n = self.basis.ndim
@@ -1247,6 +1286,10 @@ class SecondOrderController:
         x = ob.positions
         v = ob.velocities if ob.velocities is not None else v
         self._team.check(x.shape[0])
+        return ob, x, v
+
+    def _world(self, ob: Observation) -> _World:
+        """What this step sees: obstacles where they are now, shapes, failed agents, kernel."""
         obstacle_centers = ob.obstacle_centers
         obstacle_velocities = ob.obstacle_velocities
         obs = self.obstacles
@@ -1260,244 +1303,294 @@ class SecondOrderController:
         s_off, s_vel = ob.shape_offsets, ob.shape_velocities
         parked = ob.parked_agents
         with_parked = bool(parked is not None and parked.size and self.agent_keepout > 0.0)
-        res_cornered: NDArray[np.bool_] | None = None
-        u_fast = None
-        if kernel is not None and not with_parked:
-            # None (and nothing changed) for a state the guard must act on: the numpy step
-            u_fast = self._step_compiled(x, v, centers, obs, ovel)
-        if u_fast is not None:
-            u, res_cornered = u_fast
-            keep_centers = centers if self.avoidance else centers[:0]
-        else:
-            # the plain law ignores obstacles; the walls still hold
-            g_centers = centers if self.avoidance else centers[:0]
-            g_keep = obs.keepout if self.avoidance else obs.keepout[:0]
-            g_radii = obs.radii if self.avoidance else obs.radii[:0]
-            guard = check_state(x, g_centers, g_radii, g_keep, upper, self.on_unsafe)
-            shape_guard = None
-            if shapes is not None:
-                shape_guard = check_shapes(x, shapes, s_off, self.on_unsafe)
-            speed2 = np.einsum("ni,ni->n", v, v)
-            too_fast = speed2 > (float(self.scaling.v_max) * (1.0 + 1e-9)) ** 2
-            if too_fast.any() and self.on_unsafe != "recover":
-                idx = np.flatnonzero(too_fast)
-                fast = describe_agents(too_fast, "moving")
-                raise UnsafeStateError(
-                    f"unsafe measured state: {fast} at up to "
-                    f"{float(np.sqrt(speed2[idx].max())):.4g}, above the speed cap v_max = "
-                    f"{float(self.scaling.v_max):.4g} from which they can brake before an "
-                    "obstacle; check the measurements, or use on_unsafe='recover' to brake them"
-                )
-            self._check_braking(
-                x,
-                v,
-                g_centers,
-                g_radii,
-                ovel if self.avoidance else None,
-                too_fast,
-                shapes,
-                s_off,
-                s_vel,
+        return _World(
+            obs=obs,
+            scaling=scaling,
+            centers=centers,
+            ovel=ovel,
+            keep_centers=centers,
+            shapes=shapes,
+            s_off=s_off,
+            s_vel=s_vel,
+            parked=parked,
+            with_parked=with_parked,
+            kernel=kernel,
+            upper=upper,
+        )
+
+    def _numpy_step(
+        self, x: FloatArray, v: FloatArray, w: _World
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """The numpy step: guards, the law, tracking (eq. 30-32), the braking filter and the
+        margin exits; failed agents join ``w``'s obstacles (updated in place)."""
+        obs, scaling, centers, ovel = w.obs, w.scaling, w.centers, w.ovel
+        shapes, s_off, s_vel, upper, parked = w.shapes, w.s_off, w.s_vel, w.upper, w.parked
+        # the plain law ignores obstacles; the walls still hold
+        g_centers = centers if self.avoidance else centers[:0]
+        g_keep = obs.keepout if self.avoidance else obs.keepout[:0]
+        g_radii = obs.radii if self.avoidance else obs.radii[:0]
+        guard = check_state(x, g_centers, g_radii, g_keep, upper, self.on_unsafe)
+        shape_guard = None
+        if shapes is not None:
+            shape_guard = check_shapes(x, shapes, s_off, self.on_unsafe)
+        speed2 = np.einsum("ni,ni->n", v, v)
+        too_fast = speed2 > (float(self.scaling.v_max) * (1.0 + 1e-9)) ** 2
+        if too_fast.any() and self.on_unsafe != "recover":
+            idx = np.flatnonzero(too_fast)
+            fast = describe_agents(too_fast, "moving")
+            raise UnsafeStateError(
+                f"unsafe measured state: {fast} at up to "
+                f"{float(np.sqrt(speed2[idx].max())):.4g}, above the speed cap v_max = "
+                f"{float(self.scaling.v_max):.4g} from which they can brake before an "
+                "obstacle; check the measurements, or use on_unsafe='recover' to brake them"
             )
-            if with_parked and parked is not None:
-                # failed agents are static obstacles for the others (tracking and braking)
-                obs, scaling = self._with_parked(parked)
-                centers = np.concatenate([centers, parked])
-                if ovel is not None:
-                    ovel = np.concatenate([ovel, np.zeros_like(parked)])
-            keep_centers = centers if self.avoidance else centers[:0]
-            tables = self.basis.tables(x)
-            self.metric.accumulate(self.basis.sum_f(tables), x.shape[0], self.dt)
-            b = self.basis.contract_gradient(self.metric.weighted_S(), tables)
-            self.stats.steps += 1
-            u = ergodic_force(b, v, self.f_max, self.damping, x, 0.5 * self.basis.domain.upper)
-            w = self.damping * v + b
-            self.stats.fallback += int((~(np.einsum("ni,ni->n", w, w) > 0)).sum())
+        self._check_braking(
+            x,
+            v,
+            g_centers,
+            g_radii,
+            ovel if self.avoidance else None,
+            too_fast,
+            shapes,
+            s_off,
+            s_vel,
+        )
+        if w.with_parked and parked is not None:
+            # failed agents are static obstacles for the others (tracking and braking)
+            obs, scaling = self._with_parked(parked)
+            centers = np.concatenate([centers, parked])
+            if ovel is not None:
+                ovel = np.concatenate([ovel, np.zeros_like(parked)])
+        keep_centers = centers if self.avoidance else centers[:0]
+        tables = self.basis.tables(x)
+        self.metric.accumulate(self.basis.sum_f(tables), x.shape[0], self.dt)
+        b = self.basis.contract_gradient(self.metric.weighted_S(), tables)
+        self.stats.steps += 1
+        u = ergodic_force(b, v, self.f_max, self.damping, x, 0.5 * self.basis.domain.upper)
+        cvb = self.damping * v + b  # c v + B (eq. 19)
+        self.stats.fallback += int((~(np.einsum("ni,ni->n", cvb, cvb) > 0)).sum())
 
-            if self.avoidance and (len(obs) or shapes is not None):
-                if self._p is None or self._p.shape != x.shape:
-                    self._p = np.zeros_like(x)
-                    self._tracked = np.full(x.shape[0], -1)
-                assert self._tracked is not None
-                m_c = len(obs)
-                if m_c:
-                    r = x[:, None, :] - centers[None, :, :]
-                    d = np.sqrt(np.einsum("nmi,nmi->nm", r, r))
-                    in_band = d < obs.influence[None, :]
-                    gaps = np.where(in_band, d - obs.keepout[None, :], np.inf)
-                else:
-                    gaps = np.full((x.shape[0], 0), np.inf)
-                if shapes is not None:
-                    # shapes come after the circles in the tracked index
-                    reach = shapes.margins + shapes.bands
-                    ds, _ = shapes.distance_normal(x, s_off, within=reach)
-                    gaps = np.concatenate(
-                        [gaps, np.where(ds < reach[None], ds - shapes.margins[None], np.inf)],
-                        axis=1,
-                    )
-                near = np.any(np.isfinite(gaps), axis=1)
-                which = np.argmin(gaps, axis=1)
-                p_now, _ = ergodic_direction(b)
-                entering = near & (self._tracked < 0)
-                if shapes is not None:
-                    # an agent at rest by a shape takes a fresh orientation: a p frozen at band
-                    # entry can point the field into a wall (or a concave corner) for good, while
-                    # at rest there is no tracking to keep smooth
-                    resting = near & (which >= m_c) & (speed2 <= (self.f_max * self.dt) ** 2)
-                    entering = entering | resting
-                self._p = np.where(entering[:, None], p_now, self._p)
-                self._tracked = np.where(near, which, -1)
-                if np.any(near):
-                    circle = near & (which < m_c)
-                    if circle.any():
-                        idx = np.flatnonzero(circle)
-                        track = self.tracking_control(
-                            x[idx], v[idx], self._p[idx], which[idx], centers, ovel, scaling
-                        )
-                        u[idx] = track
-                    shaped = near & (which >= m_c)
-                    if shaped.any():
-                        idx = np.flatnonzero(shaped)
-                        u[idx] = self.shape_tracking_control(
-                            x[idx], v[idx], self._p[idx], which[idx] - m_c, s_off, s_vel
-                        )
-                    self.stats.tracking += int(near.sum())
+        if self.avoidance and (len(obs) or shapes is not None):
+            self._track(x, v, u, b, speed2, centers, ovel, obs, scaling, s_off, s_vel)
 
-            norm = np.sqrt(np.einsum("ni,ni->n", u, u))
-            self.stats.max_request = max(self.stats.max_request, float(norm.max(initial=0.0)))
-            over = norm > self.f_max * (1.0 + 1e-12)
-            self.stats.force_cuts += int(over.sum())
-            u = clip_to_bound(u, self.f_max)
-            u_law = u
-            res = braking_filter(
-                x,
-                v,
-                u,
+        norm = np.sqrt(np.einsum("ni,ni->n", u, u))
+        self.stats.max_request = max(self.stats.max_request, float(norm.max(initial=0.0)))
+        over = norm > self.f_max * (1.0 + 1e-12)
+        self.stats.force_cuts += int(over.sum())
+        u = clip_to_bound(u, self.f_max)
+        u_law = u
+        res = braking_filter(
+            x,
+            v,
+            u,
+            self.f_max,
+            float(self.scaling.v_max),
+            self.dt,
+            self.basis.domain,
+            keep_centers,
+            obs.keepout if self.avoidance else obs.keepout[:0],
+            None if (ovel is None or not self.avoidance) else self._obstacle_speeds(ovel),
+        )
+        self.stats.cornered += int(res.cornered.sum())
+        self.stats.filter_acted += int(res.acted.sum())
+        self.stats.speed_caps += int(res.capped.sum())
+        res_cornered = res.cornered
+        u = clip_to_bound(res.controls, self.f_max)
+        if shapes is not None:
+            u = self._shape_braking(
+                x, v, u, u_law, shapes, s_off, s_vel, keep_centers, obs.keepout, ovel
+            )
+        # exits are checked against the static circles and shapes (moving ones: the filter)
+        fixed = None
+        if self.avoidance and len(obs):
+            rest = (
+                np.ones(len(obs), dtype=bool)
+                if ovel is None
+                else self._obstacle_speeds(ovel)[: len(obs)] == 0.0
+            )
+            fixed = (centers[rest], obs.radii[rest], obs.keepout[rest])
+        fixed_shapes = None
+        if shapes is not None and (s_vel is None or not np.any(s_vel)):
+            fixed_shapes = (shapes, s_off)
+        if shape_guard is not None:
+            st = shape_guard.steer
+            u[st] = self._steer_force(
+                x[st], v[st], shape_guard.directions[st], None, fixed, fixed_shapes
+            )
+            self.stats.margin_exits += int(shape_guard.in_margin.sum())
+            self.stats.recoveries += int(shape_guard.recovered.sum())
+        if guard is not None:
+            # out of a margin (or recovered) along the outward normal
+            st = guard.steer
+            u[st] = self._steer_force(
+                x[st], v[st], guard.directions[st], guard.outside[st], fixed, fixed_shapes
+            )
+            self.stats.margin_exits += int(guard.in_margin.sum())
+            self.stats.recoveries += int(guard.recovered.sum())
+        if too_fast.any():
+            brake = clip_to_bound(
+                (brake_velocity(v, self.f_max, self.dt) - v) / self.dt, self.f_max
+            )
+            u[too_fast] = brake[too_fast]
+            self.stats.recoveries += int(too_fast.sum())
+        w.obs, w.scaling, w.centers, w.ovel, w.keep_centers = (
+            obs,
+            scaling,
+            centers,
+            ovel,
+            keep_centers,
+        )
+        return u, res_cornered
+
+    def _track(
+        self,
+        x: FloatArray,
+        v: FloatArray,
+        u: FloatArray,
+        b: FloatArray,
+        speed2: FloatArray,
+        centers: FloatArray,
+        ovel: FloatArray | None,
+        obs: ObstacleSet,
+        scaling: SpeedScaling,
+        s_off: FloatArray | None,
+        s_vel: FloatArray | None,
+    ) -> None:
+        """Agents in an obstacle's band track its field (eq. 30-32): ``u`` updated in place;
+        the orientation ``p`` is frozen at band entry (``self._p``, ``self._tracked``)."""
+        shapes = self.shapes
+        if self._p is None or self._p.shape != x.shape:
+            self._p = np.zeros_like(x)
+            self._tracked = np.full(x.shape[0], -1)
+        assert self._tracked is not None
+        m_c = len(obs)
+        if m_c:
+            r = x[:, None, :] - centers[None, :, :]
+            d = np.sqrt(np.einsum("nmi,nmi->nm", r, r))
+            in_band = d < obs.influence[None, :]
+            gaps = np.where(in_band, d - obs.keepout[None, :], np.inf)
+        else:
+            gaps = np.full((x.shape[0], 0), np.inf)
+        if shapes is not None:
+            # shapes come after the circles in the tracked index
+            reach = shapes.margins + shapes.bands
+            ds, _ = shapes.distance_normal(x, s_off, within=reach)
+            gaps = np.concatenate(
+                [gaps, np.where(ds < reach[None], ds - shapes.margins[None], np.inf)],
+                axis=1,
+            )
+        near = np.any(np.isfinite(gaps), axis=1)
+        which = np.argmin(gaps, axis=1)
+        p_now, _ = ergodic_direction(b)
+        entering = near & (self._tracked < 0)
+        if shapes is not None:
+            # an agent at rest by a shape takes a fresh orientation: a p frozen at band
+            # entry can point the field into a wall (or a concave corner) for good, while
+            # at rest there is no tracking to keep smooth
+            resting = near & (which >= m_c) & (speed2 <= (self.f_max * self.dt) ** 2)
+            entering = entering | resting
+        self._p = np.where(entering[:, None], p_now, self._p)
+        self._tracked = np.where(near, which, -1)
+        if np.any(near):
+            circle = near & (which < m_c)
+            if circle.any():
+                idx = np.flatnonzero(circle)
+                track = self.tracking_control(
+                    x[idx], v[idx], self._p[idx], which[idx], centers, ovel, scaling
+                )
+                u[idx] = track
+            shaped = near & (which >= m_c)
+            if shaped.any():
+                idx = np.flatnonzero(shaped)
+                u[idx] = self.shape_tracking_control(
+                    x[idx], v[idx], self._p[idx], which[idx] - m_c, s_off, s_vel
+                )
+            self.stats.tracking += int(near.sum())
+
+    def _team_step(
+        self,
+        ob: Observation,
+        x: FloatArray,
+        v: FloatArray,
+        u: FloatArray,
+        w: _World,
+        res_cornered: NDArray[np.bool_] | None,
+    ) -> FloatArray:
+        """The pair filter of the team (failed agents included) on the filtered controls."""
+        obs, centers, ovel, keep_centers = w.obs, w.centers, w.ovel, w.keep_centers
+        shapes, s_off, s_vel, parked, kernel = w.shapes, w.s_off, w.s_vel, w.parked, w.kernel
+        self._check_pairs(x, parked, kernel)
+        keepout = obs.keepout if self.avoidance else obs.keepout[:0]
+        speeds = None if (ovel is None or not self.avoidance) else self._obstacle_speeds(ovel)
+        v_cap = float(self.scaling.v_max)
+
+        def slide_ok(idx: NDArray[np.intp], v_next: FloatArray) -> NDArray[np.bool_]:
+            """A slide keeps the obstacle braking invariant and the speed cap."""
+            start = x[idx] + v[idx] * self.dt
+            ok = segment_safe(
+                start,
+                v_next,
                 self.f_max,
-                float(self.scaling.v_max),
                 self.dt,
                 self.basis.domain,
                 keep_centers,
-                obs.keepout if self.avoidance else obs.keepout[:0],
-                None if (ovel is None or not self.avoidance) else self._obstacle_speeds(ovel),
+                keepout,
+                speeds,
             )
-            self.stats.cornered += int(res.cornered.sum())
-            self.stats.filter_acted += int(res.acted.sum())
-            self.stats.speed_caps += int(res.capped.sum())
-            res_cornered = res.cornered
-            u = clip_to_bound(res.controls, self.f_max)
-            if shapes is not None:
-                u = self._shape_braking(
-                    x, v, u, u_law, shapes, s_off, s_vel, keep_centers, obs.keepout, ovel
-                )
-            # exits are checked against the static circles and shapes (moving ones: the filter)
-            fixed = None
-            if self.avoidance and len(obs):
-                rest = (
-                    np.ones(len(obs), dtype=bool)
-                    if ovel is None
-                    else self._obstacle_speeds(ovel)[: len(obs)] == 0.0
-                )
-                fixed = (centers[rest], obs.radii[rest], obs.keepout[rest])
-            fixed_shapes = None
-            if shapes is not None and (s_vel is None or not np.any(s_vel)):
-                fixed_shapes = (shapes, s_off)
-            if shape_guard is not None:
-                st = shape_guard.steer
-                u[st] = self._steer_force(
-                    x[st], v[st], shape_guard.directions[st], None, fixed, fixed_shapes
-                )
-                self.stats.margin_exits += int(shape_guard.in_margin.sum())
-                self.stats.recoveries += int(shape_guard.recovered.sum())
-            if guard is not None:
-                # out of a margin (or recovered) along the outward normal
-                st = guard.steer
-                u[st] = self._steer_force(
-                    x[st], v[st], guard.directions[st], guard.outside[st], fixed, fixed_shapes
-                )
-                self.stats.margin_exits += int(guard.in_margin.sum())
-                self.stats.recoveries += int(guard.recovered.sum())
-            if too_fast.any():
-                brake = clip_to_bound(
-                    (brake_velocity(v, self.f_max, self.dt) - v) / self.dt, self.f_max
-                )
-                u[too_fast] = brake[too_fast]
-                self.stats.recoveries += int(too_fast.sum())
-        if self.agent_keepout > 0.0:
-            self._check_pairs(x, parked, kernel)
-            keepout = obs.keepout if self.avoidance else obs.keepout[:0]
-            speeds = None if (ovel is None or not self.avoidance) else self._obstacle_speeds(ovel)
-            v_cap = float(self.scaling.v_max)
+            # a proposal the braking filter scaled onto the cap is there to rounding: a
+            # last-bit test would decide differently for equal proposals in the two kernels
+            ok &= np.einsum("ni,ni->n", v_next, v_next) <= v_cap * v_cap * (1.0 + 1e-12)
+            if shapes is not None:  # and the shapes' (a slide is never undone by them)
+                ok &= self._shapes_clear(start, v_next, shapes, s_off, s_vel)
+            return ok
 
-            def slide_ok(idx: NDArray[np.intp], v_next: FloatArray) -> NDArray[np.bool_]:
-                """A slide keeps the obstacle braking invariant and the speed cap."""
-                start = x[idx] + v[idx] * self.dt
-                ok = segment_safe(
-                    start,
-                    v_next,
-                    self.f_max,
-                    self.dt,
-                    self.basis.domain,
-                    keep_centers,
-                    keepout,
-                    speeds,
-                )
-                # a proposal the braking filter scaled onto the cap is there to rounding: a
-                # last-bit test would decide differently for equal proposals in the two kernels
-                ok &= np.einsum("ni,ni->n", v_next, v_next) <= v_cap * v_cap * (1.0 + 1e-12)
-                if shapes is not None:  # and the shapes' (a slide is never undone by them)
-                    ok &= self._shapes_clear(start, v_next, shapes, s_off, s_vel)
-                return ok
-
-            # among moving obstacles braking is not always safe: a cornered agent escapes
-            locked = None
-            if ovel is not None and res_cornered is not None and res_cornered.any():
-                locked = res_cornered
-            if kernel is not None and (parked is None or not parked.size):
-                # the compiled tests that the pair filter has nothing to do: no pair within
-                # reach of the measured state, or no candidate pair unsafe with these controls
-                keep = self.agent_keepout * PAIR_INFLATE
-                if kernel.team_is_apart(x, v, self.f_max, self.dt, keep):
-                    return u
-                if kernel.pairs_are_safe(x, v, np.ascontiguousarray(u), self.f_max, self.dt, keep):
-                    return u
-            team = second_order_team_filter(
+        # among moving obstacles braking is not always safe: a cornered agent escapes
+        locked = None
+        if ovel is not None and res_cornered is not None and res_cornered.any():
+            locked = res_cornered
+        if kernel is not None and (parked is None or not parked.size):
+            # the compiled tests that the pair filter has nothing to do: no pair within
+            # reach of the measured state, or no candidate pair unsafe with these controls
+            keep = self.agent_keepout * PAIR_INFLATE
+            if kernel.team_is_apart(x, v, self.f_max, self.dt, keep):
+                return u
+            if kernel.pairs_are_safe(x, v, np.ascontiguousarray(u), self.f_max, self.dt, keep):
+                return u
+        team = second_order_team_filter(
+            x,
+            v,
+            u,
+            self.f_max,
+            self.dt,
+            self.agent_keepout,
+            self.basis.domain.upper,
+            ob.parked_agents,
+            ob.parked_velocities,
+            locked=locked,
+            slide_ok=slide_ok,
+        )
+        if team.held.any():
+            team = self._evade(
                 x,
                 v,
                 u,
-                self.f_max,
-                self.dt,
-                self.agent_keepout,
-                self.basis.domain.upper,
-                ob.parked_agents,
+                team,
+                centers,
+                obs,
+                ovel,
+                parked,
                 ob.parked_velocities,
-                locked=locked,
-                slide_ok=slide_ok,
+                locked,
+                slide_ok,
             )
-            if team.held.any():
-                team = self._evade(
-                    x,
-                    v,
-                    u,
-                    team,
-                    centers,
-                    obs,
-                    ovel,
-                    parked,
-                    ob.parked_velocities,
-                    locked,
-                    slide_ok,
-                )
-            if team.acted.any():
-                self.stats.pair_acted += int(team.acted.sum())
-                self.stats.pair_held += int(team.held.sum())
-            self.stats.pair_conflicts += team.conflicts
-            u = team.controls
-            if shapes is not None and team.acted.any():
-                # an evasion checked against the circles only must keep the shapes' invariant
-                u = self._shape_braking(
-                    x, v, u, u, shapes, s_off, s_vel, centers, obs.keepout, ovel
-                )
+        if team.acted.any():
+            self.stats.pair_acted += int(team.acted.sum())
+            self.stats.pair_held += int(team.held.sum())
+        self.stats.pair_conflicts += team.conflicts
+        u = team.controls
+        if shapes is not None and team.acted.any():
+            # an evasion checked against the circles only must keep the shapes' invariant
+            u = self._shape_braking(x, v, u, u, shapes, s_off, s_vel, centers, obs.keepout, ovel)
         return u
 
 
