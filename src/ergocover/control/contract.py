@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import copy
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar, Protocol, runtime_checkable
@@ -28,7 +28,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from ergocover.control.blocks import check_block_stepper
 from ergocover.core.basis import FourierBasis
-from ergocover.core.errors import ErgocoverError, UnprovenStepWarning, user_stacklevel
+from ergocover.core.errors import (
+    ArgumentError,
+    ErgocoverError,
+    UnprovenStepWarning,
+    user_stacklevel,
+)
 from ergocover.core.metric import ErgodicMetric
 
 FloatArray = NDArray[np.float64]
@@ -517,6 +522,29 @@ def metric_state(metric: ErgodicMetric) -> State:
     return {f"metric.{k}": np.array(v, copy=True) for k, v in metric.state().items()}
 
 
+def _check_metric_state(metric: ErgodicMetric, state: Any) -> None:
+    """Refuse a ``state`` that :func:`load_metric_state` cannot restore, naming the key."""
+    redo = "pass the dictionary that state() of this controller (or an identical one) returned"
+    if not isinstance(state, Mapping):
+        raise ArgumentError(
+            f"load_state: state must be a dictionary, got {type(state).__name__}; {redo}"
+        )
+    missing = [f"metric.{k}" for k in ("trajectory_sum", "agent_time", "time")]
+    missing = [k for k in missing if k not in state]
+    if missing:
+        has = ", ".join(repr(k) for k in list(state)[:8]) or "no keys"
+        raise ArgumentError(
+            f"load_state: the state has no {', '.join(repr(k) for k in missing)} (it has {has}); "
+            f"{redo}"
+        )
+    sums = np.shape(state["metric.trajectory_sum"])
+    if sums != metric.trajectory_sum.shape:
+        raise ArgumentError(
+            f"load_state: 'metric.trajectory_sum' has shape {sums}, this controller's basis needs "
+            f"{metric.trajectory_sum.shape}; {redo}"
+        )
+
+
 def load_metric_state(metric: ErgodicMetric, state: State) -> None:
     """Restore what :func:`metric_state` saved.
 
@@ -526,7 +554,14 @@ def load_metric_state(metric: ErgodicMetric, state: State) -> None:
         The metric to restore into.
     state
         A checkpoint; the keys ``metric.<name>`` are used, the others ignored.
+
+    Raises
+    ------
+    ArgumentError
+        If ``state`` is not a mapping, lacks a key of the metric, or its sums have another
+        shape (the state of another controller).
     """
+    _check_metric_state(metric, state)
     metric.load_state(
         {
             k.removeprefix("metric."): np.asarray(v)

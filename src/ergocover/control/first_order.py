@@ -19,6 +19,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ergocover.control._arguments import obstacle_set, target_coefficients
 from ergocover.control.avoidance import (
     AvoidanceOptions,
     agent_pairs,
@@ -225,15 +226,18 @@ class FirstOrderController:
     basis
         Fourier basis of the domain.
     mu
-        Target coefficients ``mu_k``.
+        Target coefficients ``mu_k``, or a density (e.g. ``ergocover.Uniform()``): projected
+        onto the basis with the obstacles masked out (eq. 33,
+        :func:`~ergocover.control._arguments.target_coefficients`).
     u_max
         Speed bound; every returned control has ``|u_j| <= u_max``.
     dt
         Control period. The metric integrates with it, and the safety filter and the walls
         check the step ``x + u dt``.
     obstacles
-        Static obstacles (``None`` for none). Moving obstacles pass their current centres to
-        :meth:`step`.
+        Static obstacles: an :class:`~ergocover.geometry.obstacles.ObstacleSet`, a list of
+        :class:`~ergocover.geometry.obstacles.CircularObstacle` or ``None`` for none. Moving
+        obstacles pass their current centres to :meth:`step`.
     avoidance
         Avoidance options, or ``None`` for the plain Mathew & Mezić law (the baseline), which
         only reflects at the walls.
@@ -329,8 +333,9 @@ class FirstOrderController:
             raise ConfigurationError(
                 f"on_unsafe must be one of {', '.join(ON_UNSAFE)}, got {self.on_unsafe!r}"
             )
-        if self.obstacles is None:
-            self.obstacles = ObstacleSet.from_obstacles([], self.basis.ndim)
+        # a list of CircularObstacle, or a density as mu: converted (or a clear ArgumentError)
+        self.obstacles = obstacle_set(self.obstacles, self.basis.ndim, "FirstOrderController")
+        self.mu = target_coefficients(self.mu, self.basis, self.obstacles, "FirstOrderController")
         obs = self.obstacles
         if self.avoidance is not None and len(obs):
             room = float((obs.margins + obs.bands).min())

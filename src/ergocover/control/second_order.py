@@ -29,6 +29,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ergocover.control._arguments import obstacle_set, target_coefficients
 from ergocover.control.avoidance import ergodic_direction
 from ergocover.control.blocks import BlockRecord
 from ergocover.control.contract import (
@@ -163,7 +164,8 @@ class SecondOrderController:
     Parameters
     ----------
     basis, mu
-        Fourier basis and target coefficients.
+        Fourier basis and target coefficients (or a density, projected with the obstacles
+        masked out, as for :class:`~ergocover.control.first_order.FirstOrderController`).
     f_max
         Force (acceleration) bound; every returned control has ``|u_j| <= f_max``.
     damping
@@ -173,7 +175,8 @@ class SecondOrderController:
     dt
         Control period.
     obstacles
-        Obstacles (``None`` for none).
+        Obstacles: an :class:`~ergocover.geometry.obstacles.ObstacleSet`, a list of
+        :class:`~ergocover.geometry.obstacles.CircularObstacle` or ``None`` for none.
     v_max
         Speed cap; ``None`` derives the largest speed that can brake within ``margin + band``
         of every obstacle.
@@ -292,8 +295,9 @@ class SecondOrderController:
                 raise ValueError(f"{name} must be finite and > 0, got {value}")
         if not (np.isfinite(self.damping) and self.damping >= 0):
             raise ValueError(f"damping must be finite and >= 0, got {self.damping}")
-        if self.obstacles is None:
-            self.obstacles = ObstacleSet.from_obstacles([], self.basis.ndim)
+        # a list of CircularObstacle, or a density as mu: converted (or a clear ArgumentError)
+        self.obstacles = obstacle_set(self.obstacles, self.basis.ndim, "SecondOrderController")
+        self.mu = target_coefficients(self.mu, self.basis, self.obstacles, "SecondOrderController")
         obs = self.obstacles
         if self.on_unsafe not in ON_UNSAFE:
             raise ConfigurationError(

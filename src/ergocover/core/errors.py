@@ -27,6 +27,15 @@ class ConfigurationError(ErgocoverError):
     """Objects were combined in a way that cannot work (e.g. controller/dynamics mismatch)."""
 
 
+class ArgumentError(ConfigurationError, TypeError, ValueError):
+    """An argument of the Python API has the wrong type or content (a list where an
+    :class:`~ergocover.geometry.obstacles.ObstacleSet` goes, obstacles where the target goes, a
+    state dictionary without its keys); the message names the argument and what to pass.
+
+    Also a ``TypeError`` and a ``ValueError``, what Python raises for such arguments.
+    """
+
+
 class OutputError(ErgocoverError):
     """Results cannot be written (directory not writable, result exists without --force)."""
 
