@@ -1,3 +1,6 @@
-from ergocover.cli import main
+"""``python -m ergocover``: the command line (see :mod:`ergocover._startup`)."""
 
-main()
+from ergocover._startup import main
+
+if __name__ == "__main__":
+    main()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -225,3 +226,101 @@ def test_a_signal_that_c_code_turned_into_another_error_is_still_an_interruption
             except ValueError:
                 _signals.reraise_if_interrupted("interrupted while rendering")
                 raise
+
+
+# A sitecustomize that sends this process a signal as the import of one module begins: a
+# deterministic "Ctrl-C 20-50 ms after start", while the command line is still being imported
+# (an audit hook sees every import; the handler runs as soon as the hook returns).
+_SIGNAL_AT_IMPORT = """
+import os, signal, sys
+_at, _sig = os.environ["ERGOCOVER_TEST_IMPORT"], int(os.environ["ERGOCOVER_TEST_SIGNAL"])
+_fired = []
+def _hook(event, args):
+    if event == "import" and args[0] == _at and not _fired:
+        _fired.append(1)
+        os.kill(os.getpid(), _sig)
+sys.addaudithook(_hook)
+"""
+
+
+@pytest.mark.parametrize(
+    ("module", "sig", "command"),
+    [
+        ("typer", signal.SIGINT, "run"),
+        ("typer.main", signal.SIGTERM, "run"),
+        ("ergocover.cli._files", signal.SIGINT, "validate"),
+    ],
+    ids=["SIGINT importing typer", "SIGTERM importing typer.main", "SIGINT, validate"],
+)
+def test_a_signal_while_the_command_line_is_imported(
+    tmp_path: Path, module: str, sig: signal.Signals, command: str
+) -> None:
+    # found by signalling `ergocover run` 20-50 ms after its start: Python's default handler
+    # was still in place while ergocover.cli (typer, click, rich) was imported, and printed a
+    # KeyboardInterrupt traceback; ergocover._startup now handles the signals first
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(_SIGNAL_AT_IMPORT)
+    src = Path(__file__).resolve().parents[2] / "src"
+    env = {
+        **os.environ,
+        "PYTHONPATH": f"{hook}{os.pathsep}{src}",
+        "ERGOCOVER_TEST_IMPORT": module,
+        "ERGOCOVER_TEST_SIGNAL": str(int(sig)),
+    }
+    r = subprocess.run(
+        [*CLI, command, "paper-fig3", *(["--out", "out"] if command == "run" else [])],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    said = " before the run started; nothing written" if command == "run" else "; nothing written"
+    assert (r.returncode, r.stderr, r.stdout) == (128 + sig, f"error: interrupted{said}\n", "")
+    assert not (tmp_path / "out").exists()
+
+
+# The command with its build replaced by one that receives a real SIGINT and then raises what
+# pybind11 makes of the exception the handler raised (scipy's and matplotlib's compiled
+# modules: "ImportError: initialization failed", seen once in ~55 Ctrl-Cs at 2 s).
+_SIGNAL_IN_AN_EXTENSION = """
+import os, signal, sys
+import ergocover.api as api
+def build(scenario):
+    try:
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(100000):  # the handler runs at the loop's first jump
+            pass
+    except BaseException:
+        raise ImportError("initialization failed") from None
+    raise AssertionError("no signal arrived")
+api.build_problem = build
+sys.argv = ["ergocover", *sys.argv[1:]]
+import runpy
+runpy.run_module("ergocover", run_name="__main__")  # python -m ergocover
+"""
+
+
+@pytest.mark.parametrize(
+    ("command", "message"),
+    [
+        ("run", "interrupted before the run started; nothing written"),
+        ("validate", "interrupted; nothing written"),  # a command without its own phases
+    ],
+)
+def test_a_signal_that_an_import_turned_into_an_import_error(
+    tmp_path: Path, command: str, message: str
+) -> None:
+    src = Path(__file__).resolve().parents[2] / "src"
+    args = [command, "paper-fig3", *(["--out", "out"] if command == "run" else [])]
+    r = subprocess.run(
+        [sys.executable, "-c", _SIGNAL_IN_AN_EXTENSION, *args],
+        cwd=tmp_path,
+        env={**os.environ, "PYTHONPATH": str(src)},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (r.returncode, r.stderr, r.stdout) == (130, f"error: {message}\n", "")
+    assert not (tmp_path / "out").exists()

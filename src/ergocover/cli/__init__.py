@@ -27,6 +27,7 @@ from typing import Annotated, Any
 
 import typer
 
+from ergocover._startup import first_message
 from ergocover.cli import _signals
 from ergocover.cli._app import _fail, _guard, app
 from ergocover.cli._files import (
@@ -578,30 +579,39 @@ from ergocover.cli import studies as _studies  # noqa: E402, F401  (sweep, repor
 def main() -> None:
     """Entry point of the ``ergocover`` script.
 
-    Installs the signal handlers first (see :mod:`ergocover.cli._signals`), so that Ctrl-C
-    at any moment after start-up gives a message instead of a traceback, and turns the errors
-    of the machine (no memory, a file that cannot be written) into one message.
+    Installs the signal handlers first (see :mod:`ergocover.cli._signals`; before this module
+    is imported, :mod:`ergocover._startup` has a minimal one), so that Ctrl-C at any moment
+    after start-up gives a message instead of a traceback, and turns the errors of the machine
+    (no memory, a file that cannot be written) into one message.
     """
     _signals.install()
-    if sys.argv[1:2] == ["run"]:  # until the command says more
-        _signals.on_interrupt("interrupted before the run started; nothing written")
+    _signals.on_interrupt(first_message(sys.argv))  # until the command says more
     try:
         app()
     except _signals.Interrupted as stop:
-        typer.echo(f"error: {stop}", err=True)
-        sys.exit(stop.exit_code)
-    except MemoryError:
-        typer.echo(
-            "error: out of memory; the run needs more memory than this machine has free: "
-            "record less often (simulation.record_every), use fewer agents or a shorter "
-            "simulation.duration",
-            err=True,
-        )
-        sys.exit(2)
-    except OSError as err:
-        where = f"{err.filename}: " if err.filename else ""
-        typer.echo(f"error: {where}{os_reason(err)}", err=True)
-        sys.exit(2)
+        _stopped(stop)
+    except Exception as err:
+        late = _signals.interrupted()
+        if late is not None:  # C code turned the signal into another error (see _signals)
+            _stopped(late)
+        if isinstance(err, MemoryError):
+            typer.echo(
+                "error: out of memory; the run needs more memory than this machine has free: "
+                "record less often (simulation.record_every), use fewer agents or a shorter "
+                "simulation.duration",
+                err=True,
+            )
+            sys.exit(2)
+        if isinstance(err, OSError):
+            where = f"{err.filename}: " if err.filename else ""
+            typer.echo(f"error: {where}{os_reason(err)}", err=True)
+            sys.exit(2)
+        raise
+
+
+def _stopped(stop: _signals.Interrupted) -> None:
+    typer.echo(f"error: {stop}", err=True)
+    sys.exit(stop.exit_code)
 
 
 if __name__ == "__main__":

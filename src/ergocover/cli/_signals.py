@@ -2,7 +2,8 @@
 
 The command line owns the signals; library code never catches ``KeyboardInterrupt``.
 :func:`install` replaces Python's default handler (which raises ``KeyboardInterrupt`` wherever
-the program happens to be, and prints a traceback) as the very first thing ``main`` does. From
+the program happens to be, and prints a traceback) as the very first thing ``main`` does (and
+:mod:`ergocover._startup` has a minimal handler in place while this package is imported). From
 then each phase of a command (:func:`on_interrupt`, :func:`stop_with`, :func:`defer`) decides:
 
 ``abort`` (the default: building, drawing, reading)
@@ -55,6 +56,7 @@ class _State:
     flag: Any = None
     pending: int | None = None
     count: int = 0
+    raised: Interrupted | None = None  # the last Interrupted the handler raised (abort mode)
 
 
 _state = _State()
@@ -70,7 +72,8 @@ def _handler(signum: int, _frame: FrameType | None) -> None:  # signal.signal's 
         # remembered too: C code (matplotlib's converters) can turn the exception raised here
         # into another one; the command then still knows that a signal ended it
         _state.pending, _state.count = signum, _state.count + 1
-        raise Interrupted(signum, _state.message)
+        _state.raised = Interrupted(signum, _state.message)
+        raise _state.raised
 
 
 def install() -> None:
@@ -83,12 +86,13 @@ def install() -> None:
 def on_interrupt(message: str) -> None:
     """From now on a signal aborts the command with ``message`` (``abort`` mode)."""
     _state.mode, _state.message, _state.flag = "abort", message, None
-    _state.pending, _state.count = None, 0
+    _state.pending, _state.count, _state.raised = None, 0, None
 
 
 def stop_with(flag: Any) -> None:
     """From now on a signal sets ``flag.stop`` (``stop`` mode: the run ends after its step)."""
     _state.mode, _state.flag, _state.pending, _state.count = "stop", flag, None, 0
+    _state.raised = None
 
 
 def defer() -> None:
@@ -100,6 +104,23 @@ def pending() -> tuple[int | None, int]:
     """The last signal received since :func:`stop_with` or :func:`on_interrupt` (``None`` if
     none) and how many."""
     return _state.pending, _state.count
+
+
+def interrupted() -> Interrupted | None:
+    """The interruption the handler raised in ``abort`` mode since the phase began, if any.
+
+    C code can turn the :class:`Interrupted` raised by the handler into an exception of its
+    own: pybind11 modules make it ``ImportError: initialization failed`` when the signal comes
+    while they are imported (a lazy import of scipy or matplotlib), matplotlib's converters a
+    ``ValueError``. The command then still ends as interrupted (see :func:`handled` and
+    :func:`ergocover.cli.main`).
+
+    Returns
+    -------
+    Interrupted or None
+        With the signal and the message of the phase it came in.
+    """
+    return _state.raised
 
 
 def reraise_if_interrupted(message: str) -> None:
@@ -123,14 +144,22 @@ def handled() -> Iterator[None]:
     """Around a whole command: the modes above apply inside, even when the command runs
     in-process without :func:`install` (e.g. under a test runner); the previous handlers and
     mode come back afterwards. Modes change by the calls above, never by leaving a block, so
-    there is no moment between two phases where a signal finds a stale message."""
-    saved = (_state.mode, _state.message, _state.flag, _state.pending, _state.count)
+    there is no moment between two phases where a signal finds a stale message. An exception
+    that leaves the block after the handler raised :class:`Interrupted` (C code made another
+    one of it, see :func:`interrupted`) leaves it as that :class:`Interrupted`."""
+    saved = (_state.mode, _state.message, _state.flag, _state.pending, _state.count, _state.raised)
     main = threading.current_thread() is threading.main_thread()
     old = {s: signal.signal(s, _handler) for s in SIGNALS} if main else {}
     try:
         yield
+    except Exception:
+        stop = interrupted()
+        if stop is not None:  # the signal, turned into another exception by C code
+            raise Interrupted(stop.signum, str(stop)) from None
+        raise
     finally:
-        _state.mode, _state.message, _state.flag, _state.pending, _state.count = saved
+        (_state.mode, _state.message, _state.flag, _state.pending, _state.count) = saved[:5]
+        _state.raised = saved[5]
         for s, h in old.items():
             signal.signal(s, h)
 
