@@ -23,7 +23,8 @@ The package is layered; each subpackage imports only those listed before it:
 ``cli``
     the ``ergocover`` command (``python -m ergocover`` runs it through ``__main__``).
 
-``_version`` holds the version string.
+``_version`` holds the version string; ``_startup`` is the entry point of the command (signals
+handled before ``cli`` is imported) and ``_interrupt`` the message of an early signal.
 
 The names below are re-exported lazily (PEP 562), so ``import ergocover`` stays cheap and
 ``import ergocover.control`` never loads pydantic, YAML or matplotlib.
@@ -50,6 +51,7 @@ _EXPORTS: dict[str, str] = {
     "mu_coefficients": "ergocover.core.densities",
     "ErgocoverError": "ergocover.core.errors",
     "ConfigurationError": "ergocover.core.errors",
+    "ArgumentError": "ergocover.core.errors",
     "DensityError": "ergocover.core.errors",
     "OutputError": "ergocover.core.errors",
     "ScenarioError": "ergocover.core.errors",
@@ -84,6 +86,7 @@ _EXPORTS: dict[str, str] = {
 # a literal for static tools; tests/test_exports.py keeps it, _EXPORTS and the TYPE_CHECKING
 # block below naming the same public names
 __all__ = [
+    "ArgumentError",
     "AvoidanceOptions",
     "Boxes",
     "CircularObstacle",
@@ -155,6 +158,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     )
     from ergocover.core.domain import Domain
     from ergocover.core.errors import (
+        ArgumentError,
         ConfigurationError,
         DensityError,
         ErgocoverError,

@@ -6,16 +6,17 @@ its own handlers are in place (:func:`ergocover.cli._signals.install`, the first
 ``KeyboardInterrupt`` traceback wherever the import happens to be (found by signalling a run
 20-50 ms after its start). So :func:`main` installs a minimal handler first, with the standard
 library only, and a signal during the import ends the command like one a moment later: the
-message of :func:`first_message` and exit code ``128 + signal number``. Only the interpreter's
-own start-up, before this module runs, keeps Python's default handler.
+message of :func:`ergocover._interrupt.first_message` and exit code ``128 + signal number``.
+Only the interpreter's own start-up, before this module runs, keeps Python's default handler.
 """
 
 from __future__ import annotations
 
 import signal
 import sys
-from collections.abc import Sequence
 from types import FrameType
+
+from ergocover._interrupt import first_message
 
 _SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []
@@ -28,25 +29,6 @@ class _EarlyInterrupt(BaseException):
 def _early(signum: int, _frame: FrameType | None) -> None:  # signal.signal's signature
     _received.append(signum)
     raise _EarlyInterrupt(signum)
-
-
-def first_message(argv: Sequence[str]) -> str:
-    """What a signal before the command has said more means, for the command line ``argv``.
-
-    Parameters
-    ----------
-    argv
-        ``sys.argv``.
-
-    Returns
-    -------
-    str
-        ``"interrupted before the run started; nothing written"`` for ``run``, else
-        ``"interrupted; nothing written"``.
-    """
-    if list(argv[1:2]) == ["run"]:
-        return "interrupted before the run started; nothing written"
-    return "interrupted; nothing written"
 
 
 def _interrupted() -> None:

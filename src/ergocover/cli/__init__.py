@@ -27,7 +27,7 @@ from typing import Annotated, Any
 
 import typer
 
-from ergocover._startup import first_message
+from ergocover._interrupt import first_message
 from ergocover.cli import _signals
 from ergocover.cli._app import _fail, _guard, app
 from ergocover.cli._files import (

@@ -26,6 +26,9 @@ peers
 _kernels
     The compiled (numba) step kernels, a private backend and the only package that imports
     numba; loaded lazily (``_kernels.load``).
+_arguments
+    The checks of the controllers' arguments (obstacles, the target, a saved state): one
+    :class:`~ergocover.core.errors.ArgumentError` naming the argument.
 
 Imports only :mod:`ergocover.core` and :mod:`ergocover.geometry`; never pydantic, YAML,
 matplotlib or the CLI.
