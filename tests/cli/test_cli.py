@@ -428,10 +428,10 @@ READBACK: list[tuple[str, Setup, str]] = [
 ]
 
 
-def _section_rows() -> dict[str, str]:
+def _section_rows(section: str = SECTION) -> dict[str, str]:
     text = ERRORS_MD.read_text()
-    assert SECTION in text, f"docs/errors.md has no section {SECTION!r}"
-    body = text.split(SECTION, 1)[1].split("\n## ", 1)[0]
+    assert section in text, f"docs/errors.md has no section {section!r}"
+    body = text.split(section, 1)[1].split("\n## ", 1)[0]
     rows = {}
     for line in body.splitlines():
         if line.startswith("| ") and not line.startswith("| case") and not line.startswith("|---"):
@@ -439,21 +439,26 @@ def _section_rows() -> dict[str, str]:
     return rows
 
 
-def record_row(case: str, fragment: str, message: str, tmp: Path, exit_code: int = 2) -> None:
-    """Check ``case`` has its row in docs/errors.md (or write it, when asked to)."""
+def record_row(
+    case: str, fragment: str, message: str, tmp: Path, exit_code: int = 2, section: str = SECTION
+) -> None:
+    """Check ``case`` has its row in the table of ``section`` of docs/errors.md (or write it,
+    when asked to)."""
     msg = message.strip().replace(f"{tmp}/", "").replace("\n", "<br>").replace("|", "\\|")
     row = f"| {case} | `{fragment}` | {exit_code} | {msg} |"
     if os.environ.get("ERGOCOVER_WRITE_ERRORS_MD"):
         text = ERRORS_MD.read_text()
-        old = _section_rows().get(case)
+        old = _section_rows(section).get(case)
         if old is not None:
             text = text.replace(old, row)
         else:
-            head, tail = text.split(SECTION, 1)
-            table_end = tail.index("\n\n", tail.index("|---"))
-            text = head + SECTION + tail[:table_end] + "\n" + row + tail[table_end:]
+            head, tail = text.split(section, 1)
+            start = tail.index("|---")
+            table_end = tail.find("\n\n", start)
+            table_end = len(tail.rstrip("\n")) if table_end < 0 else table_end
+            text = head + section + tail[:table_end] + "\n" + row + tail[table_end:]
         ERRORS_MD.write_text(text)
-    rows = _section_rows()
+    rows = _section_rows(section)
     assert case in rows, (
         f"docs/errors.md: no row for {case!r}; run with ERGOCOVER_WRITE_ERRORS_MD=1"
     )

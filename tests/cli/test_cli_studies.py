@@ -157,3 +157,124 @@ def test_a_sweep_folder_holds_one_sweep(tmp_path: Path) -> None:
     # a file without a name is named after itself: its own default folder
     r = run_cli("sweep", "other.yaml", "--dry-run", cwd=tmp_path)
     assert "other: 2 points, valid; would write out/sweeps/other" in r.stdout
+
+
+# --------------------------------------------------------------------------- errors
+# Each case is a row of the "Sweeps, their tables and reports" section of docs/errors.md.
+STUDIES = "## Sweeps, their tables and reports"
+SMALL = (
+    "name: small\nbase: paper-fig3\n"
+    "set: {simulation.duration: 0.05, simulation.engine: numpy, basis.modes: 8,"
+    " target.resolution: 16}\n"
+    "metrics: {phi_times: [0.05], curve_points: 5}\naxes: {method: [ergodic, hedac]}\n"
+)
+
+
+def _record(case: str, fragment: str, r: subprocess.CompletedProcess[str], tmp: Path) -> None:
+    from test_cli import record_row
+
+    assert r.returncode == 2, (case, r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and r.stderr.startswith("error: "), r.stderr
+    assert fragment in r.stderr, (case, r.stderr)
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    record_row(case, fragment, r.stderr, tmp, section=STUDIES)
+
+
+@pytest.mark.parametrize(
+    ("case", "text", "fragment"),
+    [
+        (
+            # found by a trial: the draws were made first, 24 GB for --dry-run
+            "random draws of a sweep axis above the cap",
+            "base: paper-fig3\naxes:\n  agents.u_max: {uniform: [1, 5], count: 1000000000}\n",
+            "axes.agents.u_max: 1000000000 values, above the cap of 100000 values per axis",
+        ),
+        (
+            # found by a trial: phi_at_100 of a 2 s run was filled with phi(2)
+            "`metrics.phi_times` after the end of the runs",
+            "base: paper-fig3\nset: {simulation.duration: 2.0}\nmetrics: {phi_times: [1, 100]}\n"
+            "axes: {method: [ergodic, hedac]}\n",
+            "metrics.phi_times: 100 after the end of the run at big point 0 (method=ergodic), "
+            "whose simulation.duration is 2",
+        ),
+    ],
+    ids=["draws above the cap", "phi_times after the end"],
+)
+def test_sweep_errors(tmp_path: Path, case: str, text: str, fragment: str) -> None:
+    (tmp_path / "big.yaml").write_text(text)
+    limit = (
+        "import resource, runpy, sys\n"
+        "resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))\n"
+        "sys.argv = ['ergocover', *sys.argv[1:]]\n"
+        "runpy.run_module('ergocover', run_name='__main__')\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
+    r = subprocess.run(  # at most 3 GB of memory: the 24 GB of the draws fail fast
+        [sys.executable, "-c", limit, "sweep", "big.yaml", "--dry-run"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    _record(case, fragment, r, tmp_path)
+
+
+@pytest.fixture(scope="module")
+def sweep_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The folder of a real two-run sweep (numpy engine, 50 steps)."""
+    root = tmp_path_factory.mktemp("sweep")
+    (root / "small.yaml").write_text(SMALL)
+    r = run_cli("sweep", "small.yaml", "--out", "s", "--workers", "0", "-q", cwd=root)
+    assert r.returncode == 0, r.stderr
+    return root / "s"
+
+
+def _rewrite_runs(folder: Path, change: object) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(folder / "runs.parquet")
+    pq.write_table(change(table, pa), folder / "runs.parquet")  # type: ignore[operator]
+
+
+def _text_column(table: object, pa: object) -> object:
+    i = table.column_names.index("phi_final")  # type: ignore[attr-defined]
+    values = [str(v) for v in table.column("phi_final").to_pylist()]  # type: ignore[attr-defined]
+    return table.set_column(i, "phi_final", pa.array(values))  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize(
+    ("case", "damage", "fragment"),
+    [
+        (
+            # found by a trial: KeyError: 'method'
+            "`report` on a runs.parquet without its `method` column",
+            lambda s: _rewrite_runs(s, lambda t, pa: t.drop(["method"])),
+            "s/runs.parquet: damaged, it has no column 'method'",
+        ),
+        (
+            # found by a trial: a report of empty phi(t) and coverage(t) panels
+            "`report` without curves.parquet",
+            lambda s: (s / "curves.parquet").unlink(),
+            "s: no curves.parquet",
+        ),
+        (
+            # found by a trial: an empty panel "no run has a value"
+            "`report` on a `phi_final` column of text",
+            lambda s: _rewrite_runs(s, _text_column),
+            "s/runs.parquet: damaged, column 'phi_final' holds str values, not numbers",
+        ),
+    ],
+    ids=["no method column", "no curves", "phi_final of text"],
+)
+def test_report_errors(
+    tmp_path: Path, sweep_dir: Path, case: str, damage: object, fragment: str
+) -> None:
+    import shutil
+
+    shutil.copytree(sweep_dir, tmp_path / "s")
+    damage(tmp_path / "s")  # type: ignore[operator]
+    r = run_cli("report", "s", cwd=tmp_path)
+    _record(case, fragment, r, tmp_path)
+    assert not (tmp_path / "s" / "report.html").exists()

@@ -61,6 +61,12 @@ def test_random_draws_are_seeded_per_axis() -> None:
         ({"uniform": [0, 1], "choice": [1], "count": 2}, "one of"),
         ({"steps": 3}, "unknown axis form"),
         ({"from": 0, "to": 1e9, "step": 1}, "above the cap"),
+        # random draws and num were not capped: count 1e9 grew to 24 GB before a word
+        ({"uniform": [1, 5], "count": 1_000_000_000}, "1000000000 values, above the cap"),
+        ({"integers": [1, 5], "count": 100_001}, "use a smaller count, or split the sweep"),
+        ({"choice": [1, 2], "count": 10**12}, "above the cap of 100000 values per axis"),
+        ({"from": 0, "to": 1, "num": 10**9}, "use a smaller num"),
+        ({"from": 0, "to": 1, "num": True}, "num must be an integer"),
     ],
 )
 def test_bad_axes_have_clear_messages(spec: object, message: str) -> None:
@@ -218,6 +224,21 @@ def test_agent_count_without_a_world_gives_random_starts() -> None:
         ({"axes": {"obstacles.9.radius": [0.1]}}, "not a valid index"),
         ({"sensor": {"radius": 0}}, "sensor.radius"),
         ({"bases": "x"}, "bases"),
+        ({"metrics": {"phi_times": [-1.0]}}, "phi_times.0: Input should be greater than"),
+        # a time after the end was phi(T) under the name phi_at_100
+        (
+            {"metrics": {"phi_times": [0.05, 100.0]}, "axes": {"agents.u_max": [4.0, 5.0]}},
+            r"phi_times: 100 after the end of the run at sweep point 0 \(agents.u_max=4.0\), "
+            r"whose simulation.duration is 0.1; use times <= 0.1",
+        ),
+        (
+            {"metrics": {"phi_times": [0.5]}, "axes": {"simulation.duration": [1.0, 0.2]}},
+            r"point 1 .* simulation.duration is 0.2",
+        ),
+        (
+            {"mode": "zip", "world": {"count": 1_000_000}, "axes": {"agents.u_max": [1.0] * 11}},
+            "more than 10000000 points",
+        ),
     ],
 )
 def test_bad_sweeps_have_clear_messages(kw: dict[str, object], message: str) -> None:

@@ -115,6 +115,17 @@ def test_run_metrics_reports_every_figure() -> None:
     assert out["agent_collisions"] == 101  # closer than 2 * 0.011 at every record
 
 
+def test_phi_after_the_last_record_is_not_phi_at_the_end() -> None:
+    # a phi_time of 100 in a 1 s run was filled with phi(1) (the closest record)
+    t = np.linspace(0, 1, 11)
+    x = np.full((11, 1, 2), 0.5)
+    phi = np.r_[np.nan, 1.0 / t[1:]]
+    args = (t, x, phi, [1.0, 1.0], np.zeros((0, 2)), np.zeros(0), 0.1)
+    out, _ = run_metrics(*args, (0.5, 1.04, 1.2, 100.0), resolution=20)
+    assert out["phi_at_0.5"] == pytest.approx(2.0) and out["phi_at_1.04"] == pytest.approx(1.0)
+    assert np.isnan(out["phi_at_1.2"]) and np.isnan(out["phi_at_100"])
+
+
 def test_bad_radius_is_refused() -> None:
     with pytest.raises(ValueError, match="sensor radius"):
         CoverageGrid(np.array([1.0, 1.0]), 0.0)

@@ -274,6 +274,104 @@ def read_rows(out: Path, name: str = RUNS_FILE) -> list[dict[str, Any]]:
         raise OutputError(f"{path}: cannot read the sweep table ({err})") from None
 
 
+# Columns every row of runs.parquet has, and the figures of a run that finished (numbers, or
+# empty): what report.html reads.
+KEY_COLUMNS = ("run_id", "index", "method", "status")
+METRIC_COLUMNS = (
+    "phi_final",
+    "coverage_final",
+    "t_cov50",
+    "t_cov90",
+    "min_obstacle_clearance",
+    "min_agent_distance",
+    "samples_inside_obstacles",
+    "agent_collisions",
+    "time_per_step_us",
+)
+
+
+def _recreate(out: Path) -> str:
+    return (
+        "re-create the tables by running the sweep again, into a new folder (`ergocover sweep "
+        f"SWEEP --out NEW_DIR`) or into {out} after removing its {RUNS_FILE}, {CSV_FILE} and "
+        f"{CURVES_FILE}"
+    )
+
+
+def read_sweep(out: Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """The rows of ``runs.parquet`` and ``curves.parquet`` of a sweep folder, checked.
+
+    A table that lost a column, a figure stored as text or a missing ``curves.parquet`` would
+    be drawn as empty or wrong panels; they are refused instead, naming the file and the column.
+
+    Parameters
+    ----------
+    out
+        The sweep folder.
+
+    Returns
+    -------
+    (list of dict, list of dict)
+        The rows of the runs and of their curves.
+
+    Raises
+    ------
+    ConfigurationError
+        If pyarrow is not installed.
+    OutputError
+        If there is no table with runs, if it lacks one of :data:`KEY_COLUMNS` (or, with
+        finished runs, of :data:`METRIC_COLUMNS`), if a figure is not a number, or if there is
+        no ``curves.parquet`` (or it lacks ``run_id``, ``t``, ``phi`` or ``coverage``).
+    """
+    out = Path(out)
+    path = out / RUNS_FILE
+    first = f"run `ergocover sweep SWEEP --out {out}` first"
+    if not path.exists():
+        raise OutputError(f"{out}: no {RUNS_FILE} with runs; {first}")
+    pa, pq = _arrow("pyarrow"), _arrow("pyarrow.parquet")
+    try:
+        table = pq.read_table(path)
+    except Exception as err:
+        raise OutputError(f"{path}: cannot read the sweep table ({err})") from None
+    if table.num_rows == 0:
+        raise OutputError(f"{path}: no runs; {first}")
+    names = list(table.column_names)
+    have = f"it has {len(names)} columns: {', '.join(names[:6])}{', ...' if len(names) > 6 else ''}"
+    statuses = table.column("status").to_pylist() if "status" in names else []
+    need = KEY_COLUMNS + (METRIC_COLUMNS if "ok" in statuses else ())
+    for col in need:
+        if col not in names:
+            raise OutputError(
+                f"{path}: damaged, it has no column {col!r} ({have}); {_recreate(out)}"
+            )
+    for col in METRIC_COLUMNS:
+        if col not in names:
+            continue
+        kind = table.schema.field(col).type
+        if pa.types.is_integer(kind) or pa.types.is_floating(kind) or pa.types.is_null(kind):
+            continue
+        values = table.column(col).to_pylist()
+        i = next((k for k, v in enumerate(values) if v is not None), 0)
+        run = table.column("index")[i].as_py()
+        raise OutputError(
+            f"{path}: damaged, column {col!r} holds {type(values[i]).__name__} values, not "
+            f"numbers ({values[i]!r} for run {run}); {_recreate(out)}"
+        )
+    curves_path = out / CURVES_FILE
+    if not curves_path.exists():
+        raise OutputError(
+            f"{out}: no {CURVES_FILE} (phi(t) and coverage(t) of the runs in {RUNS_FILE}); "
+            f"{_recreate(out)}"
+        )
+    curves = read_rows(out, CURVES_FILE)
+    missing = sorted({"run_id", "t", "phi", "coverage"} - set(curves[0] if curves else ()))
+    if curves and missing:
+        raise OutputError(
+            f"{curves_path}: damaged, it has no column {missing[0]!r}; {_recreate(out)}"
+        )
+    return list(table.to_pylist()), curves
+
+
 def read_table(out: Path) -> Any:
     """``runs.parquet`` as a pyarrow table.
 

@@ -46,7 +46,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
@@ -84,7 +84,9 @@ class SensorSpec(_Model):
 class MetricsSpec(_Model):
     """What every run reports besides the defaults."""
 
-    phi_times: list[float] = Field(default_factory=list, description="times of phi_at_<t>")
+    phi_times: list[Annotated[float, Field(ge=0.0)]] = Field(
+        default_factory=list, description="times of phi_at_<t>, within every run's duration"
+    )
     coverage_resolution: int | None = Field(
         None, ge=8, le=4096, description="cells per axis of the coverage grid"
     )
@@ -297,6 +299,15 @@ def _plain(v: Any) -> Any:
     return v
 
 
+def _check_cap(where: str, count: int, fix: str) -> None:
+    """Refuse an axis of more than :data:`MAX_AXIS_VALUES` values before making them."""
+    if count > MAX_AXIS_VALUES:
+        raise SweepError(
+            f"{where}: {count} values, above the cap of {MAX_AXIS_VALUES} values per axis; "
+            f"use {fix}, or split the sweep"
+        )
+
+
 def axis_values(name: str, spec: Any, seed: int = 0) -> list[Any]:
     """The values of one axis (see the module docstring for the forms).
 
@@ -337,6 +348,8 @@ def axis_values(name: str, spec: Any, seed: int = 0) -> list[Any]:
         count = spec.get("count")
         if not isinstance(count, int) or isinstance(count, bool) or count < 1:
             raise SweepError(f"{where}: count must be an integer >= 1, got {count!r}")
+        # before the draws: 10**9 of them were 24 GB before a word
+        _check_cap(where, count, "a smaller count")
         rng = _axis_rng(seed, name)
         kind = draws.pop()
         arg = spec[kind]
@@ -357,15 +370,15 @@ def axis_values(name: str, spec: Any, seed: int = 0) -> list[Any]:
         lo, hi = spec["from"], spec["to"]
         if "num" in spec:
             num = spec["num"]
-            if "step" in spec or not isinstance(num, int) or num < 1:
+            if "step" in spec or not isinstance(num, int) or isinstance(num, bool) or num < 1:
                 raise SweepError(f"{where}: num must be an integer >= 1 (and no step)")
+            _check_cap(where, num, "a smaller num")
             return [float(v) for v in np.linspace(float(lo), float(hi), num)]
         step = spec.get("step", 1)
         if not step or (hi - lo) / step < 0:
             raise SweepError(f"{where}: step {step!r} does not lead from {lo} to {hi}")
         count = int(np.floor((hi - lo) / step + 1e-9)) + 1
-        if count > MAX_AXIS_VALUES:
-            raise SweepError(f"{where}: {count} values, above the cap of {MAX_AXIS_VALUES}")
+        _check_cap(where, count, "a larger step")
         ints = all(isinstance(v, int) and not isinstance(v, bool) for v in (lo, hi, step))
         values = [lo + i * step for i in range(count)]
         return [int(v) for v in values] if ints else [float(v) for v in values]
@@ -552,12 +565,16 @@ def expand(spec: SweepSpec, base_dir: Path | None = None, validate: bool = True)
             raise SweepError(
                 f"mode: zip needs axes of one length, got {dict(zip(names, map(len, values)))}"
             )
-        combos: list[tuple[Any, ...]] = list(zip(*values)) if values else [()]
+        total = len(values[0]) if values else 1
     else:
         total = int(np.prod([len(v) for v in values])) if values else 1
-        if total * (spec.world.count if spec.world else 1) > MAX_POINTS:
-            raise SweepError(f"the sweep has more than {MAX_POINTS} points; split it")
-        combos = list(itertools.product(*values))
+    if total * (spec.world.count if spec.world else 1) > MAX_POINTS:
+        raise SweepError(f"the sweep has more than {MAX_POINTS} points; split it")
+    combos: list[tuple[Any, ...]] = (
+        (list(zip(*values)) if values else [()])
+        if spec.mode == "zip"
+        else list(itertools.product(*values))
+    )
     worlds: list[int | None] = list(range(spec.world.count)) if spec.world else [None]
     out: list[RunSpec] = []
     for w in worlds:
@@ -628,10 +645,12 @@ def _point(
         "sensor": {**(base_sensor or {}), "radius": radius},
     }
     if validate:
+        where = f"{spec.name} point {index} ({_describe(params)})"
         try:
-            scenario_from_dict(data, f"{spec.name} point {index} ({_describe(params)})")
+            scenario = scenario_from_dict(data, where)
         except ScenarioError as err:
             raise SweepError(str(err)) from None
+        _check_phi_times(spec.metrics.phi_times, scenario.simulation.duration, where)
     payload = {
         "scenario": {k: v for k, v in data.items() if k != "name"},
         "metrics": spec.metrics.model_dump(),
@@ -648,6 +667,17 @@ def _point(
         coverage_resolution=spec.metrics.coverage_resolution,
         curve_points=spec.metrics.curve_points,
     )
+
+
+def _check_phi_times(times: list[float], duration: float, where: str) -> None:
+    """Refuse a ``metrics.phi_times`` entry after the end of a run (it was ``phi(T)``)."""
+    late = [t for t in times if t > duration * (1.0 + 1e-9)]
+    if late:
+        raise SweepError(
+            f"metrics.phi_times: {late[0]:g} after the end of the run at {where}, whose "
+            f"simulation.duration is {duration:g}; use times <= {duration:g} (or a longer "
+            "simulation.duration)"
+        )
 
 
 def sweep_notes(spec: SweepSpec, points: list[RunSpec], base_dir: Path | None = None) -> list[str]:

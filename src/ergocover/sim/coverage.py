@@ -341,7 +341,8 @@ def run_metrics(
     radius
         Sensor radius.
     phi_times
-        Times at which ``phi`` is reported (the closest record).
+        Times at which ``phi`` is reported (the closest record; NaN for a time after the last
+        record by more than half the interval between records).
     resolution
         Cells per axis of the coverage grid.
     agent_radius
@@ -371,9 +372,13 @@ def run_metrics(
         "t_cov90": time_to_share(tt, share, 0.9),
         "phi_final": float(ph[-1]),
     }
+    # a time after the last record by more than half a record's interval has no value (it was
+    # phi at the end under the name of a later time)
+    half = 0.5 * float(tt[-1] - tt[-2]) if tt.size > 1 else 0.0
     for when in np.asarray(phi_times, dtype=float).ravel():
         i = int(np.argmin(np.abs(tt - when)))
-        out[f"phi_at_{when:g}"] = float(ph[i])
+        late = when > tt[-1] + half * (1.0 + 1e-9)
+        out[f"phi_at_{when:g}"] = float("nan") if late else float(ph[i])
     inside = 0
     min_clear = float("inf")
     if radii.size:

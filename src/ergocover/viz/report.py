@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ergocover.core.errors import OutputError
-from ergocover.io.study import CURVES_FILE, RUNS_FILE, read_rows
+from ergocover.io.study import read_sweep
 from ergocover.sim.results import atomic_write
 from ergocover.viz._svg import Axes, color_of, data_range, esc, fmt, legend
 
@@ -289,15 +289,12 @@ def build_report(out: Path, title: str | None = None) -> str:
     Raises
     ------
     OutputError
-        If the folder has no sweep table.
+        If the folder has no sweep table, or a damaged one (see
+        :func:`~ergocover.io.study.read_sweep`).
     """
     out = Path(out)
-    rows = read_rows(out)
-    if not rows:
-        raise OutputError(
-            f"{out}: no {RUNS_FILE} with runs; run `ergocover sweep SWEEP --out {out}` first"
-        )
-    curves = {c["run_id"]: c for c in read_rows(out, CURVES_FILE)}
+    rows, curve_rows = read_sweep(out)
+    curves = {c["run_id"]: c for c in curve_rows}
     names = _methods(rows)
     summary = method_summary(rows)
     ok = [r for r in rows if r.get("status") == "ok"]
