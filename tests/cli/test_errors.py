@@ -95,6 +95,14 @@ CASES: list[tuple[str, Any, str]] = [
         ),
         "could not find free space",
     ),
+    (
+        # found by a trial: 10,000 agents were told the obstacles cover the domain; the
+        # agents' keep-out is what does not fit, and its smaller value the fix
+        "random starts that do not fit their keep-out",
+        patched(agents={"count": 2000}, avoidance={"agent_margin": 0.04}),
+        "the agents' keep-out distance (avoidance.agent_radius + avoidance.agent_margin = 0.05) "
+        "leaves room for about",
+    ),
     ("negative radius", patched(obstacles__0__radius=-0.1), "obstacles[0].radius"),
     ("zero radius", patched(obstacles__0__radius=0.0), "obstacles[0].radius"),
     ("centre outside domain", patched(obstacles__0__center=[1.5, 0.5]), "outside the domain"),
@@ -322,6 +330,44 @@ CASES: list[tuple[str, Any, str]] = [
         "'radius' does not apply to a polygon",
     ),
     ("missing map file", patched(map={"path": "nowhere.yaml"}), "the map file"),
+    (
+        # found by a trial: a sphere in 2-D was run as a circle
+        "a sphere in 2-D",
+        patched(obstacles=[{"shape": "sphere", "center": [0.5, 0.5], "radius": 0.1}]),
+        "obstacles[0] (sphere): a sphere is 3-D but the domain is 2-D; use shape: circle",
+    ),
+    (
+        # found by a trial: a circle in 3-D was run as a sphere
+        "a circle in 3-D",
+        patched(
+            domain={"lengths": [1, 1, 1]},
+            agents={"positions": [[0.1, 0.1, 0.1]]},
+            obstacles=[{"shape": "circle", "center": [0.5, 0.5, 0.5], "radius": 0.1}],
+        ),
+        "obstacles[0] (circle): a circle is 2-D but the domain is 3-D; use shape: sphere",
+    ),
+    (
+        # found by a trial: the force bound of first-order agents was ignored
+        "force bound for first-order agents",
+        patched(agents__f_max=50.0),
+        "agents.f_max applies to second-order agents only",
+    ),
+    (
+        "damping for first-order agents",
+        patched(agents__damping=1.0),
+        "agents.damping applies to second-order agents only",
+    ),
+    (
+        # found by a trial: the string "yes" was read as true
+        "a switch given as a string",
+        patched(target={"resolution": 16, "mask_obstacles": "yes"}),
+        "target.mask_obstacles: Input should be true or false (without quotes)",
+    ),
+    (
+        "a switch given as a number",
+        patched(avoidance={"inter_agent": 1}),
+        "avoidance.inter_agent: Input should be true or false",
+    ),
 ]
 
 

@@ -352,9 +352,11 @@ def random_free_positions(
     out = np.empty((count, domain.ndim))
     filled = 0
     idle = tries = 0
+    drawn = free = 0  # candidates drawn, and those outside every obstacle
     while tries < _RANDOM_TRIES:
         tries += 1
         cand = rng.uniform(0.0, 1.0, size=(max(count, 16), domain.ndim)) * domain.upper
+        drawn += cand.shape[0]
         if len(obstacles):
             d = np.linalg.norm(cand[:, None] - obstacles.centers[None], axis=-1)
             ok = np.all(d >= obstacles.keepout[None] + clearance, axis=1)
@@ -362,6 +364,7 @@ def random_free_positions(
         if shapes is not None and len(shapes) and cand.shape[0]:
             ds, _ = shapes.distance_normal(cand, offsets)
             cand = cand[np.all(ds >= shapes.margins[None] + clearance, axis=1)]
+        free += cand.shape[0]
         if spacing > 0.0 and cand.shape[0]:
             cand = _spaced(cand, out[:filled], spacing)
             idle = 0 if cand.shape[0] else idle + 1
@@ -372,11 +375,29 @@ def random_free_positions(
         filled += take
         if filled == count:
             return out
-    apart = f" with the agents {spacing:g} apart (their keep-out distance)" if spacing else ""
-    raise ScenarioError(
-        f"could not find free space for {count} random agent starts{apart} after "
-        f"{tries} tries; the obstacles (with their margins) cover almost the whole "
-        "domain" + ("" if not spacing else ", or the agents do not fit; use fewer agents")
+    raise ScenarioError(_no_room(count, filled, tries, free / max(drawn, 1), spacing, domain.ndim))
+
+
+def _no_room(count: int, filled: int, tries: int, share: float, spacing: float, n: int) -> str:
+    """Why ``count`` random starts did not fit: the obstacles, or the agents' keep-out."""
+    apart = f" at least {spacing:g} apart" if spacing else ""
+    text = (
+        f"could not find free space for {count} random agent starts{apart} after {tries} "
+        f"tries ({filled} placed)"
+    )
+    if share < 0.05 or filled == 0 or not spacing:
+        covered = 100.0 if share == 0 else min(100 * (1 - share), 99.9)  # not "100" when some fit
+        return (
+            f"{text}; the obstacles (with their margins) cover {covered:.3g} % of the domain: "
+            "make them smaller or fewer"
+        )
+    # starts placed at random jam at a density set by the keep-out: scale it to fit them all
+    fits = 0.9 * spacing * (filled / count) ** (1.0 / n)
+    return (
+        f"{text}; the agents' keep-out distance "
+        f"(avoidance.agent_radius + avoidance.agent_margin = {spacing:g}) leaves room for "
+        f"about {filled}: make it smaller (about {fits:.2g} or less for {count} agents) or "
+        "use fewer agents"
     )
 
 
@@ -711,15 +732,18 @@ def build_problem(s: Scenario) -> ScenarioProblem:
         x0 = np.asarray(s.agents.positions, dtype=float)
     else:
         rng = np.random.default_rng(s.simulation.seed)
-        x0 = random_free_positions(
-            s.agents.n_agents,
-            domain,
-            obstacles,
-            rng,
-            shapes=world.shapes,
-            offsets=world.offsets(0),
-            spacing=s.avoidance.team_keepout,
-        )
+        try:
+            x0 = random_free_positions(
+                s.agents.n_agents,
+                domain,
+                obstacles,
+                rng,
+                shapes=world.shapes,
+                offsets=world.offsets(0),
+                spacing=s.avoidance.team_keepout,
+            )
+        except ScenarioError as err:
+            raise ScenarioError(f"{s.name}: agents.count: {err}") from None
     avoidance = None
     if s.avoidance.enabled:
         avoidance = s.avoidance.options()

@@ -28,6 +28,7 @@ from ergocover.io.schema import (
     StaticMotionSpec,
     SumSpec,
     WaypointsSpec,
+    article,
     initial_center,
 )
 from ergocover.io.world import (
@@ -45,6 +46,8 @@ FloatArray = NDArray[np.float64]
 #: Caps on the work of one run: Fourier modes and grid cells of the density.
 MAX_MODES = 2**21
 MAX_GRID = 2**24
+#: Keys of ``agents`` that only force-bounded (second-order) agents use.
+SECOND_ORDER_ONLY = frozenset({"f_max", "damping", "gain", "v_max", "epsilon"})
 #: Moving obstacles must be at most this fraction of the agents' speed (so they can escape).
 ESCAPE_RATIO = 0.8
 
@@ -76,7 +79,7 @@ def check_scenario(s: Scenario, source: str | None = None) -> None:
         ``"<source>: invalid scenario"`` and one line per problem.
     """
     label = source or s.name
-    problems = map_problems(s)
+    problems = map_problems(s) + _round_shape_problems(s)
     origin = np.zeros(len(s.domain.lengths))
     if not problems:
         # a map's scenario is in the map's frame: check it in the domain's own frame, and
@@ -89,6 +92,21 @@ def check_scenario(s: Scenario, source: str | None = None) -> None:
         problems = _physical_problems(s, origin)
     if problems:
         raise ScenarioError(f"{label}: invalid scenario\n  - " + "\n  - ".join(problems))
+
+
+def _round_shape_problems(s: Scenario) -> list[str]:
+    """A ``shape: sphere`` in 2-D or a ``shape: circle`` in 3-D, written so in the file.
+
+    Without the key a round obstacle is the circle or the sphere of the domain's dimension.
+    """
+    n = s.ndim
+    want = {"circle": 2, "sphere": 3}
+    return [
+        f"obstacles[{i}] ({o.shape}): {article(o.shape)} is {want[o.shape]}-D but the domain "
+        f"is {n}-D; use shape: {'circle' if n == 2 else 'sphere'} (or leave shape out)"
+        for i, o in enumerate(s.obstacles)
+        if o.is_circle and "shape" in o.model_fields_set and want[o.shape] != n
+    ]
 
 
 def _shape_problems(s: Scenario, origin: FloatArray | None = None) -> list[str]:
@@ -127,6 +145,15 @@ def _shape_problems(s: Scenario, origin: FloatArray | None = None) -> list[str]:
             "agents.velocities: first-order agents have no velocity (they move at the "
             "commanded speed); remove agents.velocities or set agents.dynamics: second-order"
         )
+    if s.agents.dynamics == "first-order":
+        # a value other than the default (a saved scenario.yaml writes every default)
+        defaults = {k: type(s.agents).model_fields[k].default for k in SECOND_ORDER_ONLY}
+        for key in sorted(k for k in SECOND_ORDER_ONLY if getattr(s.agents, k) != defaults[k]):
+            problems.append(
+                f"agents.{key} applies to second-order agents only (first-order agents move at "
+                f"a speed bounded by agents.u_max); remove agents.{key} or set agents.dynamics: "
+                "second-order"
+            )
     for where, spec in _densities(s.target.density):
         if isinstance(spec, BoxesSpec):
             for b in spec.boxes:

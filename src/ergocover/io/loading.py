@@ -409,4 +409,8 @@ def dump_scenario(s: Scenario) -> str:
     """
     # libyaml's emitter writes the same text as the Python one, 3x faster (100,000 positions)
     dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
-    return str(yaml.dump(s.model_dump(mode="json"), Dumper=dumper, sort_keys=False))
+    data = s.model_dump(mode="json")
+    for o in data.get("obstacles") or []:
+        if o.get("shape") == "circle":  # the default: the round shape of either dimension
+            del o["shape"]
+    return str(yaml.dump(data, Dumper=dumper, sort_keys=False))

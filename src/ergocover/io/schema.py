@@ -55,6 +55,19 @@ RecordEvery = Annotated[int | Literal["auto"], BeforeValidator(_record_every)]
 Float = Annotated[float, BeforeValidator(_not_bool)]
 
 
+def _only_bool(value: Any) -> Any:
+    """Only ``true``/``false`` where a switch is meant (pydantic reads ``"yes"``, ``"off"`` and
+    ``1`` as booleans)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    hint = " (without quotes)" if isinstance(value, str) else ""
+    raise ValueError(f"Input should be true or false{hint}")
+
+
+#: A boolean given as a boolean.
+Bool = Annotated[bool, BeforeValidator(_only_bool)]
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
@@ -164,7 +177,7 @@ class ImageSpec(_Model):
 
     kind: Literal["image"]
     path: str
-    invert: bool = False
+    invert: Bool = False
 
 
 class ProductSpec(_Model):
@@ -226,7 +239,7 @@ class TargetSpec(_Model):
     """
 
     density: DensitySpec = Field(default_factory=UniformSpec)
-    mask_obstacles: bool = Field(True, description="zero the density inside obstacles (eq. 33)")
+    mask_obstacles: Bool = Field(True, description="zero the density inside obstacles (eq. 33)")
     resolution: Int = Field(200, ge=2, le=4096, description="grid cells per axis for the DCT")
     moving_mask: Literal["static", "masked"] = Field(
         "static",
@@ -351,7 +364,7 @@ class WaypointsSpec(_Model):
     kind: Literal["waypoints"]
     points: list[list[Float]] = Field(min_length=1)
     speed: Float = Field(gt=0.0)
-    loop: bool = True
+    loop: Bool = True
 
 
 class RandomWalkSpec(_Model):
@@ -666,14 +679,14 @@ class AvoidanceSpec(_Model):
         First order: an agent found stuck follows the nearest obstacle for one stuck window.
     """
 
-    enabled: bool = True
+    enabled: Bool = True
     bump: Literal["linear_b", "linear", "quadratic", "cubic", "exponential"] = "linear_b"
-    inter_agent: bool = True
+    inter_agent: Bool = True
     agent_radius: Float = Field(0.01, ge=0.0)
     agent_margin: Float = Field(0.01, ge=0.0)
     agent_band: Float = Field(0.05, gt=0.0)
-    safety_filter: bool = True
-    escape: bool = Field(
+    safety_filter: Bool = True
+    escape: Bool = Field(
         True,
         description="first order: an agent found stuck follows the nearest obstacle "
         "counter-clockwise for one stuck window",
@@ -746,7 +759,7 @@ class SimulationSpec(_Model):
         "records, then evenly spaced so that a run records at most that many",
     )
     seed: Int = Field(0, ge=0)
-    force: bool = Field(False, description=f"allow more than {MAX_STEPS} steps")
+    force: Bool = Field(False, description=f"allow more than {MAX_STEPS} steps")
     checkpoint_every: Int = Field(
         50_000, ge=0, description="steps between checkpoints of a CLI run (0: only on interrupt)"
     )
