@@ -59,6 +59,7 @@ _EXPORTS: dict[str, str] = {
     "UnsafeStateWarning": "ergocover.core.errors",
     "UnprovenStepWarning": "ergocover.core.errors",
     "NonFiniteStateError": "ergocover.core.errors",
+    "NoAgentsLeftWarning": "ergocover.core.errors",
     # geometry
     "CircularObstacle": "ergocover.geometry.obstacles",
     "ObstacleSet": "ergocover.geometry.obstacles",
@@ -101,6 +102,7 @@ __all__ = [
     "GaussianMixture",
     "GridDensity",
     "LargeRunWarning",
+    "NoAgentsLeftWarning",
     "NonFiniteStateError",
     "Observation",
     "ObstacleMask",
@@ -162,6 +164,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
         ConfigurationError,
         DensityError,
         ErgocoverError,
+        NoAgentsLeftWarning,
         NonFiniteStateError,
         OutputError,
         ScenarioError,

@@ -233,3 +233,31 @@ def test_a_step_with_a_row_missing_is_refused_until_the_team_changes(method: str
         ctrl.step(positions=x, **extra(x))
     ctrl.reset()  # a fresh start takes any team
     assert ctrl.step(positions=x[:2], **extra(x[:2])).shape == (2, 2)
+
+
+@pytest.mark.parametrize("obstacles", [None, OBSTACLES], ids=["no obstacles", "obstacles"])
+def test_unproven_pairs_are_described_by_what_is_there(obstacles: ObstacleSet | None) -> None:
+    # found by a trial: two close agents and no obstacles were told of "an obstacle's path" and
+    # to "slow the obstacles down"
+    import warnings
+
+    from ergocover.core.errors import UnprovenStepWarning, UnsafeStateWarning
+
+    mu = MU if obstacles is not None else masked_mu(Uniform(), BASIS, None, resolution=100)
+    ctrl = FirstOrderController(
+        BASIS, mu, u_max=5.0, dt=1e-3, obstacles=obstacles, avoidance=AvoidanceOptions()
+    )
+    x = np.array([[0.85, 0.2], [0.855, 0.2]])  # closer than the keep-out 0.02, clear of both
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        warnings.simplefilter("ignore", UnsafeStateWarning)
+        warnings.simplefilter("always", UnprovenStepWarning)
+        ctrl.step(positions=x)
+    (w,) = [str(c.message) for c in caught if issubclass(c.category, UnprovenStepWarning)]
+    assert "1 pair of agents the pair filter could not keep apart" in w
+    if obstacles is None:
+        assert "obstacle" not in w
+        assert "already closer than their keep-out distance" in w
+        assert "keep the agents at least their keep-out distance" in w
+    else:
+        assert "without sending an agent into an obstacle's path" in w

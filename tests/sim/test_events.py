@@ -103,3 +103,37 @@ def test_a_failed_agent_run_over_by_a_moving_obstacle_is_counted() -> None:
     inside = (gap < 0).any(axis=1)
     assert inside.any()
     assert not rec["agent_active"][t][inside].any()  # only failed agents are inside
+
+
+def _failing(events: str) -> Problem:
+    return prepare(
+        "paper-fig3",
+        [
+            "simulation.duration=0.1",
+            "simulation.engine=numpy",
+            "basis.modes=8",
+            "target.resolution=16",
+            f"events={events}",
+        ],
+    )
+
+
+def test_a_team_that_fails_entirely_is_warned_about() -> None:
+    # found by a trial: every agent failed at t = 0.05 and phi(t) stayed frozen without a word
+    import warnings
+
+    from ergocover.sim.engine import simulate
+
+    fails = ", ".join(f"{{time: 0.05, kind: fail, agent: {i}}}" for i in range(4))
+    with pytest.warns(
+        ergocover.NoAgentsLeftWarning, match=r"every agent has failed by t = 0.05"
+    ) as w:
+        result = simulate(_failing(f"[{fails}]"))
+    assert w[0].filename == __file__  # the caller's line, not the engine's
+    phi = result.phi
+    assert np.all(phi[result.t > 0.05 + 1e-9] == phi[-1])  # what the warning is about
+    # a join after the failures, or one agent left: no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ergocover.NoAgentsLeftWarning)
+        simulate(_failing(f"[{fails}, {{time: 0.08, kind: join}}]"))
+        simulate(_failing(f"[{fails.rsplit(', {', 1)[0]}]"))

@@ -312,7 +312,9 @@ def unproven_counts(stats: ControllerStats) -> tuple[int, int]:
     return stats.cornered, stats.pair_conflicts
 
 
-def describe_unproven(cornered: int, conflicts: int, unit: str = "agent") -> str:
+def describe_unproven(
+    cornered: int, conflicts: int, unit: str = "agent", obstacles: bool = True
+) -> str:
     """What a step (or a run) could not prove safe, in words (empty when nothing).
 
     Parameters
@@ -323,6 +325,8 @@ def describe_unproven(cornered: int, conflicts: int, unit: str = "agent") -> str
         Pairs the pair filter could not keep apart.
     unit
         ``"agent"`` for one step, ``"agent-step"`` for a run.
+    obstacles
+        Whether there are obstacles: without, a pair conflict is about the agents alone.
 
     Returns
     -------
@@ -337,12 +341,44 @@ def describe_unproven(cornered: int, conflicts: int, unit: str = "agent") -> str
             "with the most room; stats.cornered)"
         )
     if conflicts > 0:
+        why = (
+            " without sending an agent into an obstacle's path"
+            if obstacles
+            else ": they were already closer than their keep-out distance, or too close to stop "
+            "in time"
+        )
         parts.append(
             f"{conflicts} pair{'s' if conflicts != 1 else ''} of agents the pair filter could not "
-            "keep apart without sending an agent into an obstacle's path "
-            "(stats.pair_conflicts)"
+            f"keep apart{why} (stats.pair_conflicts)"
         )
     return "; ".join(parts)
+
+
+#: What to do about an unproven step without obstacles (only agents can be at fault).
+AGENTS_ADVICE = (
+    "keep the agents at least their keep-out distance (agent_radius + agent_margin) apart, or "
+    "check the measurements"
+)
+
+
+def has_obstacles(ctrl: Any) -> bool:
+    """Whether a controller avoids any obstacle (circles or shapes).
+
+    Parameters
+    ----------
+    ctrl
+        A controller; one without ``obstacles`` or ``shapes`` has none.
+
+    Returns
+    -------
+    bool
+        True if it has at least one obstacle.
+    """
+    shapes = getattr(ctrl, "shapes", None)
+    obstacles = getattr(ctrl, "obstacles", None)
+    return bool(obstacles is not None and len(obstacles)) or bool(
+        shapes is not None and len(shapes)
+    )
 
 
 def warn_unproven(
@@ -351,6 +387,7 @@ def warn_unproven(
     when: str,
     unit: str = "agent",
     advice: str = "slow the obstacles down, widen the bands or margins, or check the measurements",
+    obstacles: bool = True,
 ) -> None:
     """Warn (:class:`~ergocover.core.errors.UnprovenStepWarning`) if the counters grew.
 
@@ -365,10 +402,14 @@ def warn_unproven(
     unit
         As in :func:`describe_unproven`.
     advice
-        What to do, after the description.
+        What to do, after the description (with obstacles).
+    obstacles
+        Whether there are obstacles; without, the message and the advice
+        (:data:`AGENTS_ADVICE`) are about the agents only.
     """
     cornered, conflicts = unproven_counts(stats)
-    text = describe_unproven(cornered - before[0], conflicts - before[1], unit)
+    text = describe_unproven(cornered - before[0], conflicts - before[1], unit, obstacles)
+    advice = advice if obstacles else AGENTS_ADVICE
     if text:
         warnings.warn(
             f"{when}: {text}. Safety is not proven there; {advice}",
@@ -400,7 +441,8 @@ def reported_step(
     before = unproven_counts(ctrl.stats)
     u: FloatArray = step(observation, **fields)
     if ctrl.warn_unproven:
-        warn_unproven(ctrl.stats, before, f"step {ctrl.stats.steps} (t = {ctrl.metric.time:.6g})")
+        when = f"step {ctrl.stats.steps} (t = {ctrl.metric.time:.6g})"
+        warn_unproven(ctrl.stats, before, when, obstacles=has_obstacles(ctrl))
     return u
 
 

@@ -66,6 +66,14 @@ class UnprovenStepWarning(UnsafeStateWarning):
     """
 
 
+class NoAgentsLeftWarning(UserWarning):
+    """Every agent has failed and none joins later: ``phi(t)`` stays where it was from then on.
+
+    The run goes on to its duration (moving obstacles still move), but nothing covers the target
+    any more; the message gives the time the last agent failed.
+    """
+
+
 class NonFiniteStateError(UnsafeStateError, ValueError):
     """Measured positions or velocities with a NaN or an infinity.
 

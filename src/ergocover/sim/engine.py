@@ -17,6 +17,7 @@ and the dynamics then moves the agents. The engine also
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,7 @@ from ergocover.control.blocks import BlockRecord, BlockStepper, kernel_of
 from ergocover.control.contract import (
     ControllerStats,
     Observation,
+    has_obstacles,
     unproven_counts,
     unproven_quiet,
     warn_unproven,
@@ -39,7 +41,7 @@ from ergocover.control.dynamics import DoubleIntegrator, SingleIntegrator
 from ergocover.control.safety.braking import brake_velocity, braking_distance
 from ergocover.core._tolerances import PREFILTER_SLACK
 from ergocover.core.densities import mu_coefficients
-from ergocover.core.errors import OutputError
+from ergocover.core.errors import NoAgentsLeftWarning, OutputError, user_stacklevel
 from ergocover.geometry.masking import masked_density
 from ergocover.geometry.obstacles import clearance as clearance_matrix
 from ergocover.sim.problem import Problem, check_consistent
@@ -420,7 +422,24 @@ class Simulation:
             self.ctrl.add_agents(1)
             changed = True
         self.pending = np.asarray(waiting, dtype=np.int64)
+        if changed and not self.active.any() and not self.pending.size:
+            self._warn_no_agents_left(step)
         return changed
+
+    def _warn_no_agents_left(self, step: int) -> None:
+        """Warn (:class:`NoAgentsLeftWarning`) when the last agent failed and none joins later."""
+        later = any(e.kind == "join" for s, es in self._events.items() if s > step for e in es)
+        if later:
+            return
+        t = step * self.dt
+        warnings.warn(
+            NoAgentsLeftWarning(
+                f"every agent has failed by t = {t:g} and none joins later: phi(t) stays at its "
+                f"value from t = {t:g} to the end ({self.steps * self.dt:g}), nothing covers "
+                "the target; end the run there (simulation.duration) or add a join event"
+            ),
+            stacklevel=user_stacklevel(),  # the user's line, however deep the call
+        )
 
     def _remask(self, t: float) -> None:
         p = self.problem
@@ -481,6 +500,7 @@ class Simulation:
                 "agent-step",
                 "slow the obstacles down or widen the bands or margins (summary.json has the "
                 "counts; see 'Moving obstacles' in docs/method.md)",
+                obstacles=has_obstacles(ctrl),
             )
         return complete
 
