@@ -142,6 +142,15 @@ def test_run_warnings_name_each_broken_figure() -> None:
     assert "4 agent-steps cornered" in corner and "inside the margin 0.01" in corner
     inside = run_warnings(_summary(samples_inside_obstacles=2, min_clearance=-0.001), 0.01)
     assert len(inside) == 1 and inside[0].startswith("2 agent-steps inside an obstacle")
+    # found by a trial: paper-fig4 and the peers blamed a failed agent and a moving obstacle
+    # with neither in the run; the cause is named only when both are there
+    give_way = "a failed agent cannot give way to a moving obstacle"
+    assert give_way not in inside[0]
+    for moving, failures in ((True, 0), (False, 2)):
+        s = _summary(samples_inside_obstacles=2, min_clearance=-0.001, moving_obstacles=moving)
+        assert give_way not in run_warnings(s, 0.01, failures)[0]
+    s = _summary(samples_inside_obstacles=2, min_clearance=-0.001, moving_obstacles=True)
+    assert give_way in run_warnings(s, 0.01, 2)[0]
 
 
 def test_run_warns_when_samples_are_inside_an_obstacle(tmp_path: Path) -> None:
@@ -166,6 +175,7 @@ def test_run_warns_when_samples_are_inside_an_obstacle(tmp_path: Path) -> None:
     assert inside > 0
     assert f"inside obstacles={inside}" in r.stdout
     assert f"warning: {inside} agent-steps inside an obstacle" in r.stderr
+    assert "a failed agent cannot give way to a moving obstacle" in r.stderr
 
 
 def test_run_help_is_complete(tmp_path: Path) -> None:
@@ -287,6 +297,22 @@ def _wrong_arrays(res: Path) -> None:
     np.savez(res / "result.npz", **arrays)
 
 
+def _nan_in(key: str, index: tuple[int, ...]) -> Callable[[Path], None]:
+    """Put a NaN into one array of result.npz where a run writes a number."""
+
+    def damage(res: Path) -> None:
+        with np.load(res / "result.npz") as d:
+            arrays = {k: d[k] for k in d.files}
+        arrays[key][index] = np.nan
+        np.savez(res / "result.npz", **arrays)
+
+    return damage
+
+
+def _reduced_summary(res: Path) -> None:
+    (res / "summary.json").write_text('{"scenario": "x"}')
+
+
 def _density_file(tmp: Path) -> list[str]:
     (tmp / "map.npy").write_bytes(b"")
     (tmp / "map.yaml").write_text(
@@ -337,6 +363,34 @@ READBACK: list[tuple[str, Setup, str]] = [
         "`plot` on a corrupt summary.json",
         _c(lambda res: (res / "summary.json").write_text("[1, 2"), "plot", "res"),
         "res/summary.json: damaged, not valid JSON",
+    ),
+    (
+        # found by a trial: the NaN was drawn as a gap in phi(t) without a word
+        "`plot` on a result.npz with a NaN in phi",
+        _c(_nan_in("phi", (3,)), "plot", "res"),
+        "res/result.npz: damaged, 'phi' holds nan at record 3",
+    ),
+    (
+        # found by a trial: the agent's path was viewed with a hole
+        "`view` on a result.npz with a NaN in an active agent's position",
+        _c(_nan_in("positions", (5, 1, 0)), "view", "res"),
+        "res/result.npz: damaged, 'positions' holds [nan, ",
+    ),
+    (
+        # found by a trial: printed as if it were a run's summary
+        "`summary` on a summary.json reduced to its scenario",
+        _c(_reduced_summary, "summary", "res"),
+        "res/summary.json: damaged, it lacks complete, dynamics, n_agents",
+    ),
+    (
+        "`plot` on a summary.json reduced to its scenario",
+        _c(_reduced_summary, "plot", "res"),
+        "res/summary.json: damaged, it lacks complete, dynamics, n_agents",
+    ),
+    (
+        "`view` on a summary.json reduced to its scenario",
+        _c(_reduced_summary, "view", "res"),
+        "res/summary.json: damaged, it lacks complete, dynamics, n_agents",
     ),
     (
         "`summary` without summary.json",

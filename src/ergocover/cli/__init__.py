@@ -395,7 +395,9 @@ def run(
     if not quiet:
         typer.echo(report_line(s, name, problem.config.dt, ran_on, folder))
         margins = problem.obstacles.margins
-        for text in run_warnings(s, float(margins.min()) if margins.size else math.inf):
+        failures = sum(e.kind == "fail" for e in problem.events)
+        smallest = float(margins.min()) if margins.size else math.inf
+        for text in run_warnings(s, smallest, failures):
             typer.echo(f"warning: {text}", err=True)
     if not s["complete"]:
         typer.echo(
@@ -475,7 +477,7 @@ def plot(
     from ergocover.sim.results import load_result
     from ergocover.viz.figures import plot_all
 
-    result = _guard(lambda: load_result(folder))
+    result = _guard(lambda: load_result(folder, require_summary=True))
     _guard(lambda: domain_lengths(folder))  # scenario.yaml readable: the domain to draw in
     kept = f"{and_list(RESULT_FILES)} are unchanged"
     redo = f"redraw with `ergocover plot {folder}`"
@@ -549,7 +551,7 @@ def animate(
     from ergocover.viz.animation import animate_folder
 
     # read the folder first, so that a damaged one gets the same messages as for `plot`
-    _guard(lambda: load_result(folder))
+    _guard(lambda: load_result(folder, require_summary=True))
     _guard(lambda: domain_lengths(folder))
     target = folder if out is None else out
     _guard(lambda: check_writable(target))

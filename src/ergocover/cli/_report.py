@@ -50,7 +50,7 @@ def report_line(s: Mapping[str, Any], name: str, dt: float, engine: str, folder:
     )
 
 
-def run_warnings(s: Mapping[str, Any], smallest_margin: float) -> list[str]:
+def run_warnings(s: Mapping[str, Any], smallest_margin: float, failures: int = 0) -> list[str]:
     """The warnings of a run's safety figures, each one line, in the order they are printed.
 
     Parameters
@@ -59,6 +59,9 @@ def run_warnings(s: Mapping[str, Any], smallest_margin: float) -> list[str]:
         The run's summary.
     smallest_margin
         The smallest obstacle margin (``inf`` with no obstacles).
+    failures
+        The run's ``fail`` events: with moving obstacles, a failed agent that cannot give way
+        is the likely cause of samples inside an obstacle (and only then is it named).
 
     Returns
     -------
@@ -69,10 +72,15 @@ def run_warnings(s: Mapping[str, Any], smallest_margin: float) -> list[str]:
     clear = s["min_clearance"]
     inside = s["samples_inside_obstacles"]
     if inside:
+        cause = (
+            "; a failed agent cannot give way to a moving obstacle"
+            if failures and s.get("moving_obstacles")
+            else ""
+        )
         out.append(
             f"{inside} agent-steps inside an obstacle (min clearance {clear:.4g}; "
-            f"agents reported cornered: {s['cornered']}); a failed agent cannot give "
-            "way to a moving obstacle; see summary.json and docs/method.md"
+            f"agents reported cornered: {s['cornered']}){cause}; see summary.json and "
+            "docs/method.md"
         )
     cornered = s["cornered"]
     if cornered and not inside:

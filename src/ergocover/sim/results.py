@@ -603,7 +603,63 @@ def _check_result_arrays(arrays: dict[str, NDArray[Any]]) -> str | None:
     grid = arrays.get("density_grid")
     if grid is not None and (grid.ndim not in (2, 3) or grid.size == 0):
         return f"'density_grid' has shape {grid.shape}, expected a 2-D or 3-D grid"
+    return _non_finite(arrays)
+
+
+def _non_finite(arrays: dict[str, NDArray[Any]]) -> str | None:
+    """The first value that is not a number where a run writes one (``None``: none).
+
+    NaN is written only for agents that are not active (not joined yet, or failed: their
+    positions, velocities and the controls of the interval they end inactive) and for ``phi``
+    at ``t = 0``; anywhere else it would be drawn as a gap, or not at all.
+    """
+    t = arrays["t"]
+    active = arrays.get("agent_active")
+    active = None if active is None else active.astype(bool)
+    for k in ("positions", "velocities", "controls"):
+        a = arrays.get(k)
+        if a is None or a.size == 0:
+            continue
+        on = None if active is None else (active[1:] if k == "controls" else active)
+        bad = ~np.isfinite(a).all(axis=-1)
+        if on is not None:
+            bad &= on
+        if bad.any():
+            r, j = (int(v[0]) for v in np.nonzero(bad))
+            who = "active agent" if on is not None else "agent"
+            when = t[r + 1] if k == "controls" else t[r]
+            return f"'{k}' holds {a[r, j].tolist()} for {who} {j} at record {r} (t = {when:g})"
+    checks = (
+        ("phi", arrays["phi"][1:], 1),  # phi(0) is NaN before the first step
+        ("obstacle_centers", arrays["obstacle_centers"], 0),
+        ("obstacle_radii", arrays["obstacle_radii"], 0),
+        ("density_grid", arrays.get("density_grid"), 0),
+    )
+    for k, a, first in checks:
+        if a is None or a.size == 0 or np.isfinite(a).all():
+            continue
+        at = np.argwhere(~np.isfinite(a))[0]
+        where = f"record {int(at[0]) + first}" if k != "density_grid" else f"cell {at.tolist()}"
+        return f"'{k}' holds {a[tuple(at)]} at {where}"
     return None
+
+
+#: Keys every ``summary.json`` written by a run has (since the first version): one without them
+#: is not a run's summary, and would be printed or drawn as if it were.
+SUMMARY_KEYS = (
+    "scenario",
+    "complete",
+    "dynamics",
+    "n_agents",
+    "n_obstacles",
+    "steps_completed",
+    "steps_planned",
+    "dt",
+    "t_final",
+    "phi_final",
+    "min_clearance",
+    "samples_inside_obstacles",
+)
 
 
 def load_summary(path: Path, required: bool = False) -> dict[str, Any]:
@@ -614,7 +670,8 @@ def load_summary(path: Path, required: bool = False) -> dict[str, Any]:
     path
         The result folder.
     required
-        Raise if the file is absent (otherwise ``{}`` is returned).
+        Raise if the file is absent (otherwise ``{}`` is returned) or lacks one of
+        :data:`SUMMARY_KEYS`.
 
     Returns
     -------
@@ -624,8 +681,9 @@ def load_summary(path: Path, required: bool = False) -> dict[str, Any]:
     Raises
     ------
     OutputError
-        If it is required and missing, or is not a JSON object (truncated, damaged, another
-        kind of file): the message names the file and how to re-create it.
+        If it is required and missing or incomplete, or is not a JSON object (truncated,
+        damaged, another kind of file): the message names the file (and the missing keys) and
+        how to re-create it.
     """
     folder = Path(path)
     file = folder / "summary.json"
@@ -649,12 +707,16 @@ def load_summary(path: Path, required: bool = False) -> dict[str, Any]:
         raise OutputError(f"{file}: cannot be read ({err.strerror or err})") from None
     else:
         if isinstance(data, dict):
-            return data
-        reason = f"it holds a JSON {type(data).__name__}, not an object of figures"
+            missing = [k for k in SUMMARY_KEYS if k not in data] if required else []
+            if not missing:
+                return data
+            reason = f"it lacks {', '.join(missing)} ({len(missing)} of the keys a run writes)"
+        else:
+            reason = f"it holds a JSON {type(data).__name__}, not an object of figures"
     raise OutputError(f"{file}: damaged, {reason}; {_rerun_hint(folder)}")
 
 
-def load_result(path: Path) -> Result:
+def load_result(path: Path, require_summary: bool = False) -> Result:
     """Read a result folder written by :func:`save_result`.
 
     Its arrays are in ``result.npz``, or, for results too large to merge, one ``.npy`` file
@@ -666,6 +728,9 @@ def load_result(path: Path) -> Result:
     ----------
     path
         The result folder.
+    require_summary
+        Refuse a folder without a complete ``summary.json`` (see :func:`load_summary`), as the
+        command line does before drawing or printing it.
 
     Returns
     -------
@@ -724,7 +789,7 @@ def load_result(path: Path) -> Result:
     if problem is not None:
         source = npz if npz.exists() else records
         raise OutputError(f"{source}: damaged, {problem}; {_rerun_hint(folder)}")
-    summary = load_summary(folder)
+    summary = load_summary(folder, required=require_summary)
     steps, dt = summary.get("steps_completed"), summary.get("dt")
     if (
         isinstance(steps, int)

@@ -372,7 +372,7 @@ def write_view(
         If the run cannot be found or loaded, or the file cannot be written.
     """
     src = find_run(Path(folder), run)
-    result = load_result(src)
+    result = load_result(src, require_summary=True)
     radius = sensor_radius
     if radius is None:
         value = result.summary.get("sensor_radius")
