@@ -53,3 +53,27 @@ def test_every_keepout_is_the_one_sum(name: str) -> None:
     assert p.controller.agent_keepout == s.team_keepout
     if s.enabled and s.inter_agent:
         assert s.checked_keepout == s.agent_radius + s.agent_margin
+
+
+def test_a_maps_starts_are_in_the_engine_frame_and_the_readme_says_so() -> None:
+    # found by a trial: the README said to subtract problem.origin from map-frame poses, and
+    # prepare("map-office").initial_positions, already in the engine's frame, were shifted twice
+    from pathlib import Path
+
+    import numpy as np
+
+    p = prepare("map-office")
+    assert p.origin is not None and np.any(p.origin)
+    given = np.asarray(p.scenario.agents.positions)  # the file's map frame
+    assert np.allclose(p.to_engine_frame(given), p.initial_positions)
+    assert np.allclose(p.to_user_frame(p.initial_positions), given)
+    lower, upper = np.zeros(2), np.asarray(p.domain.upper)
+    assert np.all((p.initial_positions >= lower) & (p.initial_positions <= upper))
+    p.controller.step(positions=p.initial_positions)  # as they are: no shift
+    plain = prepare("paper-fig3")
+    assert plain.origin is None
+    assert np.array_equal(plain.to_engine_frame(plain.initial_positions), plain.initial_positions)
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    text = " ".join(readme.split())
+    assert "so do `problem.initial_positions` (pass them to `step` as they are)" in text
+    assert "`problem.to_engine_frame(poses)`" in text

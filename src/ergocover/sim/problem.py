@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from ergocover.control.contract import Controller
 from ergocover.control.dynamics import Dynamics
@@ -126,7 +126,8 @@ class Problem:
     dynamics
         Dynamics of the controller's order.
     initial_positions, initial_velocities
-        Start state ``(N, n)``; velocities ``None`` for at rest.
+        Start state ``(N, n)`` in the engine's frame (:meth:`to_user_frame` gives a map's);
+        velocities ``None`` for at rest.
     motion
         Motion of the obstacles (``None`` for static ones).
     base_density
@@ -179,6 +180,45 @@ class Problem:
         if m is None or not m.moving or self.shape_references is None:
             return None
         return np.asarray(m.centers(t) - self.shape_references)
+
+    def to_engine_frame(self, points: ArrayLike) -> FloatArray:
+        """Points of the user's frame (a map's) in the engine's frame ``[0, L]``, where the
+        controller works: ``points - origin``.
+
+        :attr:`initial_positions` are in the engine's frame already; a robot's pose measured
+        in the map's frame goes through this before ``controller.step``.
+
+        Parameters
+        ----------
+        points
+            ``(..., n)`` points in the user's frame.
+
+        Returns
+        -------
+        numpy.ndarray
+            The same points in the engine's frame (a copy).
+        """
+        x = np.array(points, dtype=float)
+        return x if self.origin is None else x - self.origin
+
+    def to_user_frame(self, points: ArrayLike) -> FloatArray:
+        """Points of the engine's frame in the user's frame (a map's): ``points + origin``.
+
+        The inverse of :meth:`to_engine_frame`, e.g. for a controller's positions or
+        :attr:`initial_positions`.
+
+        Parameters
+        ----------
+        points
+            ``(..., n)`` points in the engine's frame.
+
+        Returns
+        -------
+        numpy.ndarray
+            The same points in the user's frame (a copy).
+        """
+        x = np.array(points, dtype=float)
+        return x if self.origin is None else x + self.origin
 
     def __post_init__(self) -> None:
         check_consistent(self)
