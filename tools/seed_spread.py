@@ -12,7 +12,11 @@ run (tests/sim/test_reference_positions.py).
 Usage::
 
     python tools/seed_spread.py paper-fig3 map-office --seeds 10 --json docs/seed_spread.json
-    python tools/seed_spread.py --markdown docs/seed_spread.json   # the README's tables
+    python tools/seed_spread.py --markdown docs/seed_spread.json   # the table
+    python tools/seed_spread.py --readme README.md docs/seed_spread.json   # into the README
+
+The README's table sits between the markers ``<!-- seed-spread:begin -->`` and
+``<!-- seed-spread:end -->``; tests/test_readme.py checks that it is this file's table.
 """
 
 from __future__ import annotations
@@ -118,6 +122,16 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+BEGIN, END = "<!-- seed-spread:begin -->", "<!-- seed-spread:end -->"
+
+
+def with_table(readme: str, rows: list[dict[str, Any]]) -> str:
+    """``readme`` with the text between :data:`BEGIN` and :data:`END` replaced by the table."""
+    head, rest = readme.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return f"{head}{BEGIN}\n{markdown(rows)}\n{END}{tail}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Measure (``--json OUT``) or print the table of a stored file (``--markdown FILE``)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -126,9 +140,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scale", type=float, default=1e-9)
     ap.add_argument("--json", type=Path, help="add the measured rows to this file")
     ap.add_argument("--markdown", type=Path, help="print the table of this file")
+    ap.add_argument("--readme", nargs=2, type=Path, metavar=("README", "FILE"))
     args = ap.parse_args(argv)
     if args.markdown is not None:
         print(markdown(json.loads(args.markdown.read_text())["rows"]))
+        return 0
+    if args.readme is not None:
+        readme, stored_file = args.readme
+        rows = json.loads(stored_file.read_text())["rows"]
+        readme.write_text(with_table(readme.read_text(), rows))
         return 0
     stored: dict[str, Any] = {"rows": []}
     if args.json is not None and args.json.exists():

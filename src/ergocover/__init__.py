@@ -23,7 +23,8 @@ The package is layered; each subpackage imports only those listed before it:
 ``cli``
     the ``ergocover`` command (``python -m ergocover`` runs it through ``__main__``).
 
-``_version`` holds the version string.
+``_version`` holds the version string; ``_startup`` is the entry point of the command (signals
+handled before ``cli`` is imported) and ``_interrupt`` the message of an early signal.
 
 The names below are re-exported lazily (PEP 562), so ``import ergocover`` stays cheap and
 ``import ergocover.control`` never loads pydantic, YAML or matplotlib.
@@ -50,6 +51,7 @@ _EXPORTS: dict[str, str] = {
     "mu_coefficients": "ergocover.core.densities",
     "ErgocoverError": "ergocover.core.errors",
     "ConfigurationError": "ergocover.core.errors",
+    "ArgumentError": "ergocover.core.errors",
     "DensityError": "ergocover.core.errors",
     "OutputError": "ergocover.core.errors",
     "ScenarioError": "ergocover.core.errors",
@@ -57,6 +59,7 @@ _EXPORTS: dict[str, str] = {
     "UnsafeStateWarning": "ergocover.core.errors",
     "UnprovenStepWarning": "ergocover.core.errors",
     "NonFiniteStateError": "ergocover.core.errors",
+    "NoAgentsLeftWarning": "ergocover.core.errors",
     # geometry
     "CircularObstacle": "ergocover.geometry.obstacles",
     "ObstacleSet": "ergocover.geometry.obstacles",
@@ -84,6 +87,7 @@ _EXPORTS: dict[str, str] = {
 # a literal for static tools; tests/test_exports.py keeps it, _EXPORTS and the TYPE_CHECKING
 # block below naming the same public names
 __all__ = [
+    "ArgumentError",
     "AvoidanceOptions",
     "Boxes",
     "CircularObstacle",
@@ -98,6 +102,7 @@ __all__ = [
     "GaussianMixture",
     "GridDensity",
     "LargeRunWarning",
+    "NoAgentsLeftWarning",
     "NonFiniteStateError",
     "Observation",
     "ObstacleMask",
@@ -155,9 +160,11 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     )
     from ergocover.core.domain import Domain
     from ergocover.core.errors import (
+        ArgumentError,
         ConfigurationError,
         DensityError,
         ErgocoverError,
+        NoAgentsLeftWarning,
         NonFiniteStateError,
         OutputError,
         ScenarioError,

@@ -27,6 +27,15 @@ class ConfigurationError(ErgocoverError):
     """Objects were combined in a way that cannot work (e.g. controller/dynamics mismatch)."""
 
 
+class ArgumentError(ConfigurationError, TypeError, ValueError):
+    """An argument of the Python API has the wrong type or content (a list where an
+    :class:`~ergocover.geometry.obstacles.ObstacleSet` goes, obstacles where the target goes, a
+    state dictionary without its keys); the message names the argument and what to pass.
+
+    Also a ``TypeError`` and a ``ValueError``, what Python raises for such arguments.
+    """
+
+
 class OutputError(ErgocoverError):
     """Results cannot be written (directory not writable, result exists without --force)."""
 
@@ -54,6 +63,14 @@ class UnprovenStepWarning(UnsafeStateWarning):
     obstacle's path (``stats.pair_conflicts``). Both are the documented limits of the
     guarantee; the step says so instead of passing silently. A robot team can make them fatal
     with ``warnings.simplefilter("error", ergocover.UnprovenStepWarning)``.
+    """
+
+
+class NoAgentsLeftWarning(UserWarning):
+    """Every agent has failed and none joins later: ``phi(t)`` stays where it was from then on.
+
+    The run goes on to its duration (moving obstacles still move), but nothing covers the target
+    any more; the message gives the time the last agent failed.
     """
 
 
