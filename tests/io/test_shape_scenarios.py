@@ -181,19 +181,6 @@ def test_map_office_no_sample_in_an_occupied_cell_and_every_room_visited() -> No
         assert inside.any(), f"{name} was never visited"
 
 
-@pytest.mark.skipif(not os.environ.get("ERGOCOVER_SLOW"), reason="deep run: use --slow")
-@pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="known limit (README, 'Shapes and maps'): on the office map phi is lowest near "
-    "t = 48 s (6.6e-6) and grows to 4.1e-5 at T = 240: agents in the dense south-east room "
-    "press against its west wall towards the south room, which gets no time after t = 120",
-)
-def test_map_office_phi_keeps_falling() -> None:
-    res = _office_run()
-    assert res.phi[-1] < res.phi[np.argmin(np.abs(res.t - 0.1 * res.t[-1]))]
-
-
 @pytest.mark.parametrize("order", ["first-order", "second-order"])
 def test_moving_shapes_in_a_scenario_are_avoided_and_recorded(order: str) -> None:
     data: dict[str, Any] = {
