@@ -6,6 +6,7 @@ bounds; for both dynamics where the case makes sense.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -13,7 +14,7 @@ import pytest
 
 from ergocover.geometry.obstacles import clearance
 from ergocover.io.build import build_problem
-from ergocover.io.loading import scenario_from_dict
+from ergocover.io.loading import load_scenario, scenario_from_dict
 from ergocover.sim.engine import simulate
 
 
@@ -183,3 +184,27 @@ def test_escape_frees_the_canonical_trap() -> None:
     for res in (stuck, freed):
         assert res.summary["samples_inside_obstacles"] == 0
         assert res.summary["min_clearance"] >= 0.01 - 1e-12
+
+
+SHAPES_OUT_OF_THE_BOX = Path(__file__).resolve().parents[1] / "data" / "shapes-outside-domain.yaml"
+
+
+def test_an_agent_the_pair_filter_holds_among_shapes_stays_in_the_box() -> None:
+    # A random shape world without circles (3 of 300 ended in UnsafeStateError "agent 4 is
+    # outside the domain"): an agent the pair filter held against the right wall stepped away
+    # from its neighbours, and that evasion was checked against the walls only when there were
+    # circles. Run to completion, every sample keeps the box, the shapes and the keep-out.
+    s = load_scenario(SHAPES_OUT_OF_THE_BOX)
+    problem = build_problem(s)
+    assert problem.shapes is not None and not len(problem.obstacles)
+    res = simulate(problem)
+    x = res.positions
+    assert res.summary["complete"]
+    assert np.all((x >= 0.0) & (x <= 1.0))
+    flat = x.reshape(-1, 2)
+    for item in problem.shapes.items:
+        assert item.shape.distance(flat).min() >= item.margin - 1e-9
+    assert np.linalg.norm(res.controls, axis=-1).max() <= s.agents.u_max
+    for key in ("samples_inside_obstacles", "samples_outside_domain"):
+        assert res.summary[key] == 0, key
+    assert res.summary["samples_below_agent_keepout"] == 0

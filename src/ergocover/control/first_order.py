@@ -879,10 +879,8 @@ class FirstOrderController:
             idx = np.flatnonzero(res.held)
             reach = keep + 2.0 * self.step_length
             away = away_directions(x, idx, reach, parked) * (self.u_max * (1.0 - 1e-12))
-            if geo.keepout.size:
-                away = filter_velocities(
-                    x[idx], away, self.dt, upper, centers, geo.keepout
-                ).velocities
+            # the walls too when there is no circle: the shape filter leaves clear steps alone
+            away = filter_velocities(x[idx], away, self.dt, upper, centers, geo.keepout).velocities
             away = self._shape_filter(x[idx], away, centers, geo.keepout, c_next, world)
             trial = res.controls.copy()
             trial[idx] = away
