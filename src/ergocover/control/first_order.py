@@ -41,8 +41,8 @@ from ergocover.control.contract import (
 from ergocover.control.safety.guard import ON_UNSAFE, GuardResult, check_state
 from ergocover.control.safety.shapes import (
     ShapeGuard,
-    boundary_tangent,
     check_shapes,
+    escape_tangent,
     shape_filter,
 )
 from ergocover.control.safety.static import (
@@ -911,21 +911,14 @@ class FirstOrderController:
         The tangent is that of the nearest keep-out surface, circle or shape; the shape filter
         then picks the admissible direction nearest to it at concave corners.
         """
-        from ergocover.control.safety.moving import boundary_following, filter_step_moving
+        from ergocover.control.safety.moving import filter_step_moving
 
         idx = np.flatnonzero(esc)
         xs = x[idx]
         speed = self.u_max * (1.0 - 1e-12)
-        if geo.keepout.size:
-            prop = boundary_following(xs, centers, geo.keepout, speed)
-            r = xs[:, None, :] - centers[None]
-            gap_c = (np.sqrt(dot_last(r, r)) - geo.keepout[None]).min(axis=1)
-        else:
-            prop = np.zeros_like(xs)
-            gap_c = np.full(idx.size, np.inf)
-        if world is not None:
-            tangent, gap_s = boundary_tangent(xs, world.shapes, world.offsets, speed)
-            prop = np.where((gap_s < gap_c)[:, None], tangent, prop)
+        shapes = None if world is None else world.shapes
+        offsets = None if world is None else world.offsets
+        prop = escape_tangent(xs, centers, geo.keepout, shapes, offsets, speed)
         res = filter_step_moving(
             xs, prop, self.dt, self.basis.domain, centers, c_next, geo.keepout, self.u_max
         )

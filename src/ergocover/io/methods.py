@@ -3,7 +3,7 @@
 :func:`with_method` takes a built :class:`~ergocover.sim.problem.Problem` (whose controller is
 the ergodic one of its scenario, first or second order) and returns the same problem driven by
 another method, with the same basis and target (so ``phi`` is measured the same way), the same
-obstacles and the same safety layer.
+obstacles (circles, shapes and maps) and the same safety layer.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ _PEERS: dict[str, type] = {
     "random-walk": RandomWalkController,
 }
 # Options each peer accepts (the dataclass fields after the common ones).
-_COMMON = {"basis", "mu", "u_max", "dt", "obstacles", "agent_keepout"}
+_COMMON = {"basis", "mu", "u_max", "dt", "obstacles", "agent_keepout", "shapes"}
 
 
 def method_options(method: str) -> list[str]:
@@ -102,7 +102,8 @@ def make_controller(
     Returns
     -------
     Controller
-        A new peer controller with the problem's basis, target, bound, period and obstacles.
+        A new peer controller with the problem's basis, target, bound, period, obstacles and
+        shapes (polygons, ellipses, rectangles and maps, static or moving).
 
     Raises
     ------
@@ -144,6 +145,7 @@ def make_controller(
             float(ctrl.dt),
             problem.obstacles,
             agent_keepout=agent_keepout(ctrl),
+            shapes=problem.shapes,
             **opts,
         )
     except TypeError as err:

@@ -11,16 +11,22 @@ same way for all of them, so that a comparison measures the methods and not thei
    as the ergodic controller: :func:`~ergocover.control.safety.static.filter_velocities` for
    static obstacles and the walls, or
    :func:`~ergocover.control.safety.moving.filter_step_moving` when the observation carries the
-   obstacle centres one period later. No method can step into a keep-out ball;
+   obstacle centres one period later; then, with ``shapes`` (polygons, ellipses, rectangles,
+   occupancy maps, at rest or moving with the observation's ``shape_offsets`` and
+   ``next_shape_offsets``), the segment filter
+   :func:`~ergocover.control.safety.shapes.shape_filter`. No method can step into a keep-out
+   ball or a shape's margin;
 4. agents flagged by :meth:`set_escaping` follow the nearest keep-out surface instead (the
-   engine's stuck escape), through the same filter;
+   engine's stuck escape, :func:`~ergocover.control.safety.shapes.escape_tangent`), through the
+   same filters;
 5. with ``agent_keepout = D > 0`` the pair filter of :mod:`~ergocover.control.safety.team`
    (:func:`~ergocover.control.safety.team.first_order_team_filter`) then shortens steps so that
    no two agents come closer than ``D``, as for the ergodic controller; parked (failed) agents
    of the observation are static balls of radius ``D`` for both filters. Among moving obstacles
    an agent whose shortened step would end where an obstacle will be keeps its obstacle-safe
    step (it is *locked*) and its partners give way alone; what cannot be resolved that way is
-   counted in ``stats.pair_conflicts``.
+   counted in ``stats.pair_conflicts``. Among moving shapes a shortened step goes through the
+   shape filter again (as for the ergodic controller).
 """
 
 from __future__ import annotations
@@ -36,17 +42,20 @@ from ergocover.control.contract import (
     Observation,
     State,
     TeamSize,
+    check_observation,
     load_metric_state,
     metric_state,
     reported_step,
 )
-from ergocover.control.safety.moving import boundary_following, filter_step_moving
+from ergocover.control.safety.moving import filter_step_moving
+from ergocover.control.safety.shapes import escape_tangent, shape_filter
 from ergocover.control.safety.static import clip_to_bound, filter_velocities, reach_squared
 from ergocover.control.safety.team import TeamFilterResult, first_order_team_filter
 from ergocover.core.basis import FourierBasis, StepWorkspace
 from ergocover.core.errors import ConfigurationError, NonFiniteStateError
 from ergocover.core.metric import ErgodicMetric
 from ergocover.geometry.obstacles import ObstacleSet
+from ergocover.geometry.shapes import ShapeSet
 
 FloatArray = NDArray[np.float64]
 
@@ -73,6 +82,23 @@ class StepContext:
     tables: StepWorkspace
 
 
+@dataclass(frozen=True)
+class ShapeView:
+    """The shaped obstacles as one step sees them.
+
+    Parameters
+    ----------
+    shapes
+        The shapes (and occupancy maps).
+    offsets, next_offsets
+        ``(S, n)`` translations now and one period later (``None``: at rest).
+    """
+
+    shapes: ShapeSet
+    offsets: FloatArray | None
+    next_offsets: FloatArray | None
+
+
 @dataclass
 class PeerController:
     """Base of the peer methods: a first-order controller whose law is :meth:`propose`.
@@ -92,6 +118,9 @@ class PeerController:
     agent_keepout
         Keep-out distance ``D`` between agents (``agent_radius + agent_margin``); 0 turns the
         pair filter off.
+    shapes
+        Obstacles of other shapes and occupancy maps (``None``: none); moving ones pass their
+        translations in the observation (``shape_offsets``, ``next_shape_offsets``).
     """
 
     #: Warn (:class:`~ergocover.core.errors.UnprovenStepWarning`) after a step that could not be
@@ -109,6 +138,7 @@ class PeerController:
     stats: ControllerStats = field(default_factory=ControllerStats, init=False)
     metric: ErgodicMetric = field(init=False)
     agent_keepout: float = 0.0
+    shapes: ShapeSet | None = None
     escaping: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
     _spec: StepWorkspace | None = field(default=None, init=False, repr=False, compare=False)
     _reach: FloatArray = field(init=False, repr=False, compare=False)
@@ -126,6 +156,13 @@ class PeerController:
         if not (np.isfinite(self.agent_keepout) and self.agent_keepout >= 0):
             raise ConfigurationError(
                 f"{self.method}: agent_keepout must be finite and >= 0, got {self.agent_keepout}"
+            )
+        if self.shapes is not None and not len(self.shapes):
+            self.shapes = None
+        if self.shapes is not None and self.shapes.ndim != self.basis.ndim:
+            raise ConfigurationError(
+                f"{self.method}: the shapes are {self.shapes.ndim}-D but the domain is "
+                f"{self.basis.ndim}-D"
             )
         self.metric = ErgodicMetric(self.basis, self.mu)
         self._reach = reach_squared(self.obstacles.keepout, self.u_max * self.dt)
@@ -154,7 +191,8 @@ class PeerController:
         observation
             An :class:`~ergocover.control.contract.Observation`, or its fields as keywords:
             ``positions`` ``(N, n)`` (required), ``obstacle_centers`` and
-            ``next_obstacle_centers`` for moving obstacles. ``velocities`` are ignored.
+            ``next_obstacle_centers`` for moving obstacles, ``shape_offsets`` and
+            ``next_shape_offsets`` for moving shapes. ``velocities`` are ignored.
 
         Returns
         -------
@@ -175,6 +213,10 @@ class PeerController:
                 "positions contain NaN or inf: no control is safe for an agent "
                 "whose position is unknown; check the measurements"
             )
+        obs = self.obstacles
+        assert obs is not None
+        ob = check_observation(ob, n, len(obs))
+        x = ob.positions
         self._team.check(x.shape[0])
         spec = self._workspace(x.shape[0])
         # authors' order: add f_k(x(t)) dt, then compute the control from the updated sums
@@ -183,17 +225,13 @@ class PeerController:
         np.add(metric.trajectory_sum, spec.sum_f(self.dt), out=metric.trajectory_sum)
         metric.tick(x.shape[0], self.dt)
         self.stats.steps += 1
-        obs = self.obstacles
-        assert obs is not None
         centers = obs.centers if ob.obstacle_centers is None else ob.obstacle_centers
+        world = self._shape_view(ob)
         proposal = self.propose(StepContext(x, centers, spec))
         u = clip_to_bound(np.asarray(proposal, dtype=float), self.u_max)
         esc = self.escaping
-        if esc is not None and esc.shape == (x.shape[0],) and esc.any() and len(obs):
-            idx = np.flatnonzero(esc)
-            u = u.copy()
-            u[idx] = boundary_following(x[idx], centers, obs.keepout, self.u_max * _BELOW)
-            self.stats.escapes += int(idx.size)
+        if esc is not None and esc.shape == (x.shape[0],) and esc.any():
+            u = self._escape(x, u, esc, centers, world)
         parked = ob.parked_agents
         c_next = ob.next_obstacle_centers
         keep = obs.keepout
@@ -203,9 +241,9 @@ class PeerController:
             keep = np.concatenate([keep, np.full(parked.shape[0], self.agent_keepout)])
             if c_next is not None:
                 c_next = np.concatenate([c_next, parked])
-        u = self._obstacle_filter(x, u, centers, c_next, keep)
+        u = self._obstacle_filter(x, u, centers, c_next, keep, world)
         if self.agent_keepout > 0:
-            u = self._team_filter(x, u, parked, centers, c_next, keep)
+            u = self._team_filter(x, u, parked, centers, c_next, keep, world)
         self.after_step(x, u)
         return u
 
@@ -376,6 +414,35 @@ class PeerController:
         """Called after either of the above (e.g. to plan again for the new team)."""
 
     # ------------------------------------------------------------------ internals
+    def _shape_view(self, ob: Observation) -> ShapeView | None:
+        """The shapes of this step with the observation's translations (``None``: no shapes)."""
+        if self.shapes is None:
+            return None
+        return ShapeView(self.shapes, ob.shape_offsets, ob.next_shape_offsets)
+
+    def _escape(
+        self,
+        x: FloatArray,
+        u: FloatArray,
+        esc: NDArray[np.bool_],
+        centers: FloatArray,
+        world: ShapeView | None,
+    ) -> FloatArray:
+        """Escaping agents follow the nearest keep-out surface (the filters come after)."""
+        obs = self.obstacles
+        assert obs is not None
+        if not len(obs) and world is None:
+            return u
+        idx = np.flatnonzero(esc)
+        shapes = None if world is None else world.shapes
+        offsets = None if world is None else world.offsets
+        u = u.copy()
+        u[idx] = escape_tangent(
+            x[idx], centers, obs.keepout, shapes, offsets, self.u_max * _BELOW
+        )
+        self.stats.escapes += int(idx.size)
+        return u
+
     def _workspace(self, n_agents: int) -> StepWorkspace:
         spec = self._spec
         if spec is None or spec.n_agents != n_agents:
@@ -389,19 +456,54 @@ class PeerController:
         centers: FloatArray,
         c_next: FloatArray | None,
         keep: FloatArray,
+        world: ShapeView | None = None,
     ) -> FloatArray:
+        """The circle filter (static or moving, and the walls), then the shape filter."""
         domain = self.basis.domain
         if c_next is not None:
             res = filter_step_moving(x, u, self.dt, domain, centers, c_next, keep, self.u_max)
             self.stats.filter_acted += int(res.acted.sum())
             self.stats.cornered += int(res.cornered.sum())
-            return res.velocities
-        # |u| <= u_max, so the reach of one period bounds every step
-        reach = self._reach if keep.size == self._reach.size else None
-        out = filter_velocities(x, u, self.dt, domain.upper, centers, keep, reach_sq=reach)
-        self.stats.filter_acted += int(out.acted.sum())
-        self.stats.filter_held += int(out.held.sum())
-        return out.velocities
+            v = res.velocities
+        else:
+            # |u| <= u_max, so the reach of one period bounds every step
+            reach = self._reach if keep.size == self._reach.size else None
+            out = filter_velocities(x, u, self.dt, domain.upper, centers, keep, reach_sq=reach)
+            self.stats.filter_acted += int(out.acted.sum())
+            self.stats.filter_held += int(out.held.sum())
+            v = out.velocities
+        if world is None:
+            return v
+        return self._shape_filter(x, v, centers, c_next, keep, world)
+
+    def _shape_filter(
+        self,
+        x: FloatArray,
+        u: FloatArray,
+        centers: FloatArray,
+        c_next: FloatArray | None,
+        keep: FloatArray,
+        world: ShapeView,
+    ) -> FloatArray:
+        """:func:`~ergocover.control.safety.shapes.shape_filter` with this step's obstacles."""
+        res = shape_filter(
+            x,
+            u,
+            self.dt,
+            self.basis.domain.upper,
+            world.shapes,
+            world.offsets,
+            world.next_offsets,
+            centers,
+            keep,
+            c_next,
+            self.u_max * _BELOW,
+        )
+        st = self.stats
+        st.filter_acted += int(res.acted.sum())
+        st.filter_held += int(res.held.sum())
+        st.cornered += int(res.cornered.sum())
+        return res.velocities
 
     def _team_filter(
         self,
@@ -411,8 +513,9 @@ class PeerController:
         centers: FloatArray,
         c_next: FloatArray | None,
         keep: FloatArray,
+        world: ShapeView | None = None,
     ) -> FloatArray:
-        """The pair filter after the obstacle filter (see the module docstring, item 5)."""
+        """The pair filter after the obstacle filters (see the module docstring, item 5)."""
         res = self._pair_pass(x, u, parked, c_next, keep)
         acted = res.acted
         if acted.any():
@@ -424,12 +527,15 @@ class PeerController:
             side = self._sidestep(x, u, idx, parked)
             if side is not None:
                 u = u.copy()
-                u[idx] = self._obstacle_filter(x[idx], side, centers, c_next, keep)
+                u[idx] = self._obstacle_filter(x[idx], side, centers, c_next, keep, world)
                 res = self._pair_pass(x, u, parked, c_next, keep)
         st = self.stats
         st.pair_acted += int((acted | res.acted).sum())
         st.pair_held += int(res.held.sum())
         st.pair_conflicts += res.conflicts
+        if world is not None and world.next_offsets is not None:
+            # a shortened step may end where a moving shape will be: filter it again
+            return self._shape_filter(x, res.controls, centers, c_next, keep, world)
         return res.controls
 
     def _pair_pass(

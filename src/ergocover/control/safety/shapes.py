@@ -44,7 +44,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from ergocover.control.safety.moving import escape_directions
+from ergocover.control.safety.moving import boundary_following, escape_directions
+from ergocover.core._linalg import dot_last
 from ergocover.core.errors import UnsafeStateError
 from ergocover.geometry.shapes import ShapeSet
 
@@ -315,6 +316,48 @@ def boundary_tangent(
         t[flat] = np.cross(np.array([1.0, 0.0, 0.0]), nrm[flat])
     norm = np.linalg.norm(t, axis=1, keepdims=True)
     return np.asarray(speed * t / np.maximum(norm, 1e-300)), gap
+
+
+def escape_tangent(
+    x: FloatArray,
+    centers: FloatArray,
+    keepout: FloatArray,
+    shapes: ShapeSet | None,
+    offsets: FloatArray | None,
+    speed: float,
+) -> FloatArray:
+    """The stuck escape: follow the nearest keep-out surface, circle or shape.
+
+    :func:`~ergocover.control.safety.moving.boundary_following` of the nearest ball, or
+    :func:`boundary_tangent` of the nearest shape where a shape's keep-out surface is nearer.
+
+    Parameters
+    ----------
+    x
+        ``(N, n)`` positions of the escaping agents.
+    centers, keepout
+        ``(M, n)`` circle centres and ``(M,)`` keep-out radii.
+    shapes
+        The shaped obstacles (``None``: circles only).
+    offsets
+        ``(S, n)`` translations of the shapes (``None``: at rest).
+    speed
+        Length of the returned velocities.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N, n)`` velocities of norm ``speed`` (zeros with no obstacle at all).
+    """
+    prop = boundary_following(x, centers, keepout, speed)
+    if shapes is None or not len(shapes):
+        return prop
+    gap_c = np.full(x.shape[0], np.inf)
+    if centers.shape[0]:
+        r = x[:, None, :] - centers[None]
+        gap_c = (np.sqrt(dot_last(r, r)) - keepout[None]).min(axis=1)
+    tangent, gap_s = boundary_tangent(x, shapes, offsets, speed)
+    return np.asarray(np.where((gap_s < gap_c)[:, None], tangent, prop))
 
 
 @dataclass(frozen=True)
