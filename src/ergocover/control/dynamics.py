@@ -2,7 +2,8 @@
 
 A dynamics model advances a state by one explicit Euler step of length ``dt``. Its ``order`` must
 match the controller's: a first-order controller returns velocities, a second-order one returns
-accelerations. :func:`check_pair` turns a mismatch into a clear error.
+accelerations. :func:`check_pair` turns a mismatch into a clear error; :func:`step_length` is
+the longest step of a first-order agent.
 """
 
 from __future__ import annotations
@@ -16,6 +17,27 @@ from numpy.typing import NDArray
 from ergocover.core.errors import ConfigurationError
 
 FloatArray = NDArray[np.float64]
+
+
+def step_length(u_max: float, dt: float) -> float:
+    """The longest step ``u_max dt`` of a first-order agent, the one place for the product.
+
+    :attr:`~ergocover.control.first_order.FirstOrderController.step_length` and
+    :attr:`~ergocover.control.peers._base.PeerController.step_length` read it.
+
+    Parameters
+    ----------
+    u_max
+        The speed bound.
+    dt
+        The control period.
+
+    Returns
+    -------
+    float
+        ``u_max * dt``.
+    """
+    return float(u_max * dt)
 
 
 class Dynamics(Protocol):

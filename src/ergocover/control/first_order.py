@@ -38,6 +38,7 @@ from ergocover.control.contract import (
     metric_state,
     reported_step,
 )
+from ergocover.control.dynamics import step_length
 from ergocover.control.safety.guard import ON_UNSAFE, GuardResult, check_state
 from ergocover.control.safety.shapes import (
     ShapeGuard,
@@ -108,7 +109,7 @@ class _Geometry:
     def __init__(
         self, obs: ObstacleSet, opts: AvoidanceOptions | None, u_max: float, dt: float
     ) -> None:
-        step = u_max * dt
+        step = step_length(u_max, dt)
         self.obstacles = obs
         self.options = opts
         # the compiled step and the numpy tables use both, not only their product
@@ -415,8 +416,8 @@ class FirstOrderController:
 
     @property
     def step_length(self) -> float:
-        """The longest step ``u_max dt`` (the controller's one place for the product)."""
-        return self.u_max * self.dt
+        """The longest step ``u_max dt`` (:func:`~ergocover.control.dynamics.step_length`)."""
+        return step_length(self.u_max, self.dt)
 
     @property
     def bound(self) -> float:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from ergocover.control.contract import ContractError, Observation, check_controller
+from ergocover.control.dynamics import step_length
 from ergocover.control.first_order import FirstOrderController
 from ergocover.control.peers._base import PeerController
 from ergocover.control.peers.hedac import (
@@ -112,6 +113,15 @@ def test_a_broken_peer_fails_the_contract() -> None:
 def test_positional_arrays_are_refused() -> None:
     with pytest.raises(TypeError, match="keyword"):
         _make(RandomWalkController).step(FIG3_STARTS)
+
+
+@pytest.mark.parametrize("cls", PEERS, ids=lambda c: c.method)
+def test_every_peer_steps_as_far_as_the_ergodic_controller(cls: type) -> None:
+    # one source for u_max dt: control.dynamics.step_length, read by every first-order method
+    ctrl = _make(cls)
+    basis, mu, obs, _ = _fig3()
+    ergodic = FirstOrderController(basis, mu, U_MAX, DT, obs)
+    assert ctrl.step_length == ergodic.step_length == step_length(U_MAX, DT)
 
 
 @pytest.mark.parametrize("cls", PEERS, ids=lambda c: c.method)

@@ -47,6 +47,7 @@ from ergocover.control.contract import (
     metric_state,
     reported_step,
 )
+from ergocover.control.dynamics import step_length
 from ergocover.control.safety.moving import filter_step_moving
 from ergocover.control.safety.shapes import escape_tangent, shape_filter
 from ergocover.control.safety.static import clip_to_bound, filter_velocities, reach_squared
@@ -165,7 +166,7 @@ class PeerController:
                 f"{self.basis.ndim}-D"
             )
         self.metric = ErgodicMetric(self.basis, self.mu)
-        self._reach = reach_squared(self.obstacles.keepout, self.u_max * self.dt)
+        self._reach = reach_squared(self.obstacles.keepout, self.step_length)
 
     # ------------------------------------------------------------------ contract
     @property
@@ -177,6 +178,11 @@ class PeerController:
     def phi(self) -> float:
         """The ergodic metric ``phi(t)`` after the last step."""
         return self.metric.phi()
+
+    @property
+    def step_length(self) -> float:
+        """The longest step ``u_max dt`` (:func:`~ergocover.control.dynamics.step_length`)."""
+        return step_length(self.u_max, self.dt)
 
     @property
     def time(self) -> float:
@@ -437,9 +443,7 @@ class PeerController:
         shapes = None if world is None else world.shapes
         offsets = None if world is None else world.offsets
         u = u.copy()
-        u[idx] = escape_tangent(
-            x[idx], centers, obs.keepout, shapes, offsets, self.u_max * _BELOW
-        )
+        u[idx] = escape_tangent(x[idx], centers, obs.keepout, shapes, offsets, self.u_max * _BELOW)
         self.stats.escapes += int(idx.size)
         return u
 

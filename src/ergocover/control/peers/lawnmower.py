@@ -383,7 +383,7 @@ class LawnmowerController(PeerController):
             self.sensor_radius,
             self.overlap,
             self.cell,
-            min_clearance=self.u_max * self.dt,
+            min_clearance=self.step_length,
         )
         self._points = np.concatenate(routes)
         self._offsets = np.concatenate([[0], np.cumsum([len(r) for r in routes])]).astype(int)
@@ -414,7 +414,7 @@ class LawnmowerController(PeerController):
             self._plan(x, centers)
         pts, off, idx, fwd = self._points, self._offsets, self._index, self._forward
         assert pts is not None and off is not None and idx is not None and fwd is not None
-        step = self.u_max * self.dt
+        step = self.step_length
         d = pts[idx] - x
         dist = np.sqrt(np.einsum("ji,ji->j", d, d))
         arrive = dist <= step

@@ -82,7 +82,7 @@ class RandomWalkController(PeerController):
             xi = self._rng().standard_normal((n_agents, n))
             h = _unit(h + self.turn * np.sqrt(self.dt) * xi)
         self._draws += 1
-        step = self.u_max * self.dt
+        step = self.step_length
         end = x + h * step
         h = np.where((end < 0.0) | (end > self.basis.domain.upper), -h, h)
         obs = self.obstacles
