@@ -144,6 +144,91 @@ def test_run_warnings_name_each_broken_figure() -> None:
     assert len(inside) == 1 and inside[0].startswith("2 agent-steps inside an obstacle")
 
 
+def test_broken_promise_names_each_promise_a_safe_run_broke() -> None:
+    from ergocover.cli._report import broken_promise
+
+    full = _summary(samples_outside_domain=0, agent_keepout=0.02)
+    assert broken_promise(full, promised=True) is None
+    line = broken_promise(
+        {
+            **full,
+            "samples_inside_obstacles": 5,
+            "min_clearance": -0.0125,
+            "samples_outside_domain": 2,
+            "samples_below_agent_keepout": 3,
+            "min_agent_distance": 0.015,
+        },
+        promised=True,
+    )
+    assert line is not None and "\n" not in line
+    assert line.startswith("safety promise broken (avoidance is on): ")
+    assert "5 agent-steps inside an obstacle, min clearance -0.0125" in line
+    assert "2 agent-steps outside the domain" in line
+    assert "3 agent-steps closer than the agents' keep-out 0.02, closest 0.015" in line
+    # the baseline without avoidance promises nothing
+    bad = {**full, "samples_inside_obstacles": 5, "samples_outside_domain": 2}
+    assert broken_promise(bad, promised=False) is None
+    # failed agents run over by a moving obstacle are not steered: warned about, no promise
+    failed = {**full, "samples_inside_obstacles": 4, "failed_inside_obstacles": 4}
+    assert broken_promise(failed, promised=True) is None
+    some = broken_promise({**failed, "samples_inside_obstacles": 6}, promised=True)
+    assert some is not None and "2 agent-steps inside an obstacle" in some
+    # no keep-out between agents (inter-agent avoidance off): no pair promise
+    assert (
+        broken_promise({**full, "agent_keepout": 0.0, "samples_below_agent_keepout": 3}, True)
+        is None
+    )
+
+
+def _resumable(root: Path, scenario: str, counter: str, value: int) -> Path:
+    """A partial run of ``scenario`` whose checkpoint says ``value`` agent-steps broke the
+    promise that the engine's ``counter`` counts (a constructed violation: no chaotic run)."""
+    from ergocover.api import prepare
+    from ergocover.sim.engine import Simulation, StopFlag
+    from ergocover.sim.results import save_checkpoint, save_result
+
+    sim = Simulation(prepare(scenario, ["simulation.duration=0.1"]))
+    flag = StopFlag()
+
+    def stop(done: int, total: int, t: float, phi: float) -> None:
+        flag.stop = done >= 50
+
+    sim.run(progress=stop, stop=flag, progress_every=50)
+    save_result(sim.result(), root)
+    state = sim.state()
+    state[counter] = np.asarray(value)
+    save_checkpoint(root, state)
+    return root
+
+
+@pytest.mark.parametrize(
+    ("counter", "says"),
+    [
+        ("inside", "7 agent-steps inside an obstacle"),
+        ("outside", "7 agent-steps outside the domain"),
+        ("below_agent", "7 agent-steps closer than the agents' keep-out 0.02"),
+    ],
+)
+def test_a_safe_run_that_broke_a_promise_exits_3_with_one_line(
+    tmp_path: Path, counter: str, says: str
+) -> None:
+    part = _resumable(tmp_path / "part", "paper-fig3", counter, 7)
+    r = run_cli("run", "--resume", "part", "--no-plots", cwd=tmp_path)
+    assert r.returncode == 3, r.stderr
+    (line,) = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+    assert line.startswith("error: safety promise broken (avoidance is on): ") and says in line
+    # the result is written all the same
+    assert json.loads((part / "summary.json").read_text())["complete"]
+
+
+def test_the_baseline_without_avoidance_promises_nothing(tmp_path: Path) -> None:
+    _resumable(tmp_path / "part", "paper-fig4", "inside", 7)
+    r = run_cli("run", "--resume", "part", "--no-plots", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "safety promise" not in r.stderr
+    assert "warning: " in r.stderr and "agent-steps inside an obstacle" in r.stderr
+
+
 def test_run_warns_when_samples_are_inside_an_obstacle(tmp_path: Path) -> None:
     # failed agents cannot give way to a moving obstacle: counted, shown and warned about
     events = (

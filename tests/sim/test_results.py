@@ -90,6 +90,7 @@ FIRST_ORDER_KEYS = [
     "min_clearance",
     "samples_inside_obstacles",
     "samples_outside_domain",
+    "failed_inside_obstacles",
     "max_control_norm",
     "control_bound",
     "safety_filter_acted",

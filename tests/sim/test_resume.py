@@ -194,3 +194,19 @@ def test_resume_needs_the_scenario_of_the_run(tmp_path: Path) -> None:
     r = _cli("run", "--resume", "run", cwd=tmp_path)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.startswith("error: run/scenario.yaml: missing; the run cannot be resumed")
+
+
+def test_a_checkpoint_of_an_earlier_version_without_the_failed_agents_count_resumes() -> None:
+    # failed_inside_obstacles is newer than the first checkpoints: absent, it starts at 0
+    overrides = ["simulation.duration=0.05"]
+    sim = Simulation(prepare("paper-fig3", overrides))
+    flag = StopFlag()
+
+    def progress(done: int, _total: int, _t: float, _phi: float) -> None:
+        flag.stop = done >= 20
+
+    assert not sim.run(progress=progress, stop=flag, progress_every=1)
+    state = {k: np.array(v) for k, v in sim.state().items() if k != "inside_failed"}
+    resumed = Simulation.from_state(prepare("paper-fig3", overrides), state)
+    assert resumed.run()
+    assert resumed.summary(resumed.result()).failed_inside_obstacles == 0

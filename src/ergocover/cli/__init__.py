@@ -38,7 +38,7 @@ from ergocover.cli._files import (
     os_reason,
     write_figures,
 )
-from ergocover.cli._report import report_line, run_warnings
+from ergocover.cli._report import BROKEN_PROMISE, broken_promise, report_line, run_warnings
 from ergocover.control.blocks import kernel_of
 from ergocover.core.errors import UnprovenStepWarning
 
@@ -214,8 +214,11 @@ def run(
     "complete": false) and a checkpoint; `ergocover run --resume DIR` continues it.
 
     Exit codes: 0 done, 1 interrupted (partial result written), 2 bad input or a file that
-    cannot be written, 130 (143 for SIGTERM) interrupted before the run started or while
-    drawing the figures (the message says which files are complete).\f
+    cannot be written, 3 a broken safety promise (avoidance on, and a sample inside an
+    obstacle, outside the domain or closer than the agents' keep-out; the result is written
+    and one line says which promise broke; it wins over 1), 130 (143 for SIGTERM) interrupted
+    before the run started or while drawing the figures (the message says which files are
+    complete).\f
 
     Parameters
     ----------
@@ -396,12 +399,19 @@ def run(
         margins = problem.obstacles.margins
         for text in run_warnings(s, float(margins.min()) if margins.size else math.inf):
             typer.echo(f"warning: {text}", err=True)
+    avoid = problem.scenario.avoidance
+    broken = broken_promise(s, avoid.enabled and avoid.safety_filter)
+    if broken is not None:  # said even with --quiet: the exit code needs its reason
+        typer.echo(f"error: {broken}", err=True)
     if not s["complete"]:
         typer.echo(
             f"interrupted after {s['steps_completed']} steps; partial result in {folder}; "
             f"continue with: ergocover run --resume {folder}",
             err=True,
         )
+    if broken is not None:
+        raise typer.Exit(BROKEN_PROMISE)
+    if not s["complete"]:
         raise typer.Exit(1)
 
 

@@ -1,6 +1,7 @@
-"""What ``ergocover run`` says about a finished run: its one-line report and its warnings.
+"""What ``ergocover run`` says about a finished run: its one-line report, its warnings and the
+safety promise it broke (exit code 3).
 
-Both are plain functions of the summary, so that each message is tested on a constructed summary
+All are plain functions of the summary, so that each message is tested on a constructed summary
 rather than on a chaotic run that happens to produce it.
 """
 
@@ -9,6 +10,9 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from typing import Any
+
+#: Exit code of ``ergocover run`` when a run that promised safety broke the promise.
+BROKEN_PROMISE = 3
 
 
 def report_line(s: Mapping[str, Any], name: str, dt: float, engine: str, folder: object) -> str:
@@ -98,3 +102,52 @@ def run_warnings(s: Mapping[str, Any], smallest_margin: float) -> list[str]:
             f"resolve: {s['pair_conflicts']}); see 'Agents' in docs/method.md"
         )
     return out
+
+
+def broken_promise(s: Mapping[str, Any], promised: bool) -> str | None:
+    """The safety promises a run broke, as one line (``None``: every promise kept, or none made).
+
+    A run with avoidance and the safety filter on promises that no agent it steers is ever inside
+    an obstacle (circle, shape or wall) or outside the domain, and, with a keep-out between
+    agents (``agent_keepout > 0``), that no two agents come closer than it. Breaking any of them
+    is exit code :data:`BROKEN_PROMISE`; the baseline without avoidance promises nothing. A
+    failed agent is not steered: a moving obstacle that runs over it
+    (``failed_inside_obstacles``) is warned about (:func:`run_warnings`) but breaks no promise.
+
+    Parameters
+    ----------
+    s
+        The run's summary.
+    promised
+        Whether the run promised to be safe (``avoidance.enabled`` and
+        ``avoidance.safety_filter``).
+
+    Returns
+    -------
+    str or None
+        ``"safety promise broken: ..."`` naming each broken promise with its count.
+    """
+    if not promised:
+        return None
+    broken: list[str] = []
+    inside = int(s["samples_inside_obstacles"]) - int(s.get("failed_inside_obstacles", 0))
+    if inside:
+        clear = s["min_clearance"]
+        at = "" if clear is None else f", min clearance {float(clear):.4g}"
+        broken.append(f"{inside} agent-steps inside an obstacle{at}")
+    outside = int(s["samples_outside_domain"])
+    if outside:
+        broken.append(f"{outside} agent-steps outside the domain")
+    below = int(s["samples_below_agent_keepout"])
+    keepout = float(s["agent_keepout"])
+    if below and keepout > 0:
+        closest = s["min_agent_distance"]
+        at = "" if closest is None else f", closest {float(closest):.4g}"
+        broken.append(f"{below} agent-steps closer than the agents' keep-out {keepout:g}{at}")
+    if not broken:
+        return None
+    return (
+        "safety promise broken (avoidance is on): "
+        + "; ".join(broken)
+        + "; see summary.json and docs/method.md"
+    )

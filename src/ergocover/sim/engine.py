@@ -151,6 +151,7 @@ _SCALARS = (
     "k",
     "min_clear",
     "inside",
+    "inside_failed",
     "outside",
     "max_u2",
     "max_speed",
@@ -161,6 +162,8 @@ _SCALARS = (
     "below_agent",
     "join_delays",
 )
+# Scalars added after checkpoints were first written (absent from older ones).
+_NEWER_SCALARS = frozenset({"inside_failed"})
 _ARRAYS = ("x", "v", "active", "u_sum", "anchor", "pending")
 # Record arrays of the checkpoints of earlier versions (the whole history), by store name.
 _LEGACY = {
@@ -260,6 +263,7 @@ class Simulation:
         self.done = 0
         self.k = 1
         self.inside = 0
+        self.inside_failed = 0  # of which failed (parked) agents
         self.outside = 0
         self.max_u2 = 0.0
         self.stuck_events = 0
@@ -969,6 +973,7 @@ class Simulation:
             self.min_clear = min(self.min_clear, float(per_parked.min()))
             hit = np.broadcast_to((gap < 0).any(axis=2).sum(axis=1), (x.shape[0],))
             self.inside += int(hit.sum())
+            self.inside_failed += int(hit.sum())
         if self._shapes is not None and x.shape[1]:
             # shaped obstacles and maps: the signed distance of every sample
             d = self._shape_distances(x, offsets)
@@ -1060,7 +1065,9 @@ class Simulation:
         for name in _ARRAYS:
             setattr(sim, name, np.asarray(state[name]).copy())
         for name in _SCALARS:
-            setattr(sim, name, np.asarray(state[name]).item())
+            # checkpoints of earlier versions lack the newer counters: they start at 0
+            value = state[name] if name in state or name not in _NEWER_SCALARS else 0
+            setattr(sim, name, np.asarray(value).item())
         k = sim.k
         store = sim.store
         # a state of a run in memory carries its history (older versions: under other names)
@@ -1293,6 +1300,7 @@ class Simulation:
             "min_clearance": self.min_clear if has_obs else None,
             "samples_inside_obstacles": self.inside,
             "samples_outside_domain": self.outside,
+            "failed_inside_obstacles": self.inside_failed,
             "max_control_norm": float(np.sqrt(self.max_u2)),
             "control_bound": float(ctrl.bound),
             "safety_filter_acted": ctrl.stats.filter_acted,

@@ -67,6 +67,9 @@ class Summary:
         obstacles.
     samples_inside_obstacles, samples_outside_domain
         Agent-steps inside an obstacle / outside the domain.
+    failed_inside_obstacles
+        Of ``samples_inside_obstacles``, the agent-steps of failed (parked) agents, which cannot
+        give way to a moving obstacle (the one documented exception to the obstacle promise).
     max_control_norm, control_bound
         Largest applied control and its bound (``u_max``, or ``f_max`` for second order).
     safety_filter_acted, safety_filter_held, fallback_directions, cornered, stuck_events,
@@ -113,6 +116,7 @@ class Summary:
     min_clearance: float | None = None
     samples_inside_obstacles: int = 0
     samples_outside_domain: int = 0
+    failed_inside_obstacles: int = 0
     max_control_norm: float = _NAN
     control_bound: float = _NAN
     safety_filter_acted: int = 0
@@ -241,6 +245,7 @@ _INT_KEYS = {
     "steps_planned",
     "samples_inside_obstacles",
     "samples_outside_domain",
+    "failed_inside_obstacles",
     "safety_filter_acted",
     "safety_filter_held",
     "fallback_directions",
