@@ -39,11 +39,12 @@ from ergocover.control.contract import (
     metric_state,
     reported_step,
 )
+from ergocover.control.dynamics import step_length
 from ergocover.control.safety.guard import ON_UNSAFE, GuardResult, check_state
 from ergocover.control.safety.shapes import (
     ShapeGuard,
-    boundary_tangent,
     check_shapes,
+    escape_tangent,
     shape_filter,
 )
 from ergocover.control.safety.static import (
@@ -109,7 +110,7 @@ class _Geometry:
     def __init__(
         self, obs: ObstacleSet, opts: AvoidanceOptions | None, u_max: float, dt: float
     ) -> None:
-        step = u_max * dt
+        step = step_length(u_max, dt)
         self.obstacles = obs
         self.options = opts
         # the compiled step and the numpy tables use both, not only their product
@@ -420,8 +421,8 @@ class FirstOrderController:
 
     @property
     def step_length(self) -> float:
-        """The longest step ``u_max dt`` (the controller's one place for the product)."""
-        return self.u_max * self.dt
+        """The longest step ``u_max dt`` (:func:`~ergocover.control.dynamics.step_length`)."""
+        return step_length(self.u_max, self.dt)
 
     @property
     def bound(self) -> float:
@@ -884,10 +885,8 @@ class FirstOrderController:
             idx = np.flatnonzero(res.held)
             reach = keep + 2.0 * self.step_length
             away = away_directions(x, idx, reach, parked) * (self.u_max * (1.0 - 1e-12))
-            if geo.keepout.size:
-                away = filter_velocities(
-                    x[idx], away, self.dt, upper, centers, geo.keepout
-                ).velocities
+            # the walls too when there is no circle: the shape filter leaves clear steps alone
+            away = filter_velocities(x[idx], away, self.dt, upper, centers, geo.keepout).velocities
             away = self._shape_filter(x[idx], away, centers, geo.keepout, c_next, world)
             trial = res.controls.copy()
             trial[idx] = away
@@ -918,21 +917,14 @@ class FirstOrderController:
         The tangent is that of the nearest keep-out surface, circle or shape; the shape filter
         then picks the admissible direction nearest to it at concave corners.
         """
-        from ergocover.control.safety.moving import boundary_following, filter_step_moving
+        from ergocover.control.safety.moving import filter_step_moving
 
         idx = np.flatnonzero(esc)
         xs = x[idx]
         speed = self.u_max * (1.0 - 1e-12)
-        if geo.keepout.size:
-            prop = boundary_following(xs, centers, geo.keepout, speed)
-            r = xs[:, None, :] - centers[None]
-            gap_c = (np.sqrt(dot_last(r, r)) - geo.keepout[None]).min(axis=1)
-        else:
-            prop = np.zeros_like(xs)
-            gap_c = np.full(idx.size, np.inf)
-        if world is not None:
-            tangent, gap_s = boundary_tangent(xs, world.shapes, world.offsets, speed)
-            prop = np.where((gap_s < gap_c)[:, None], tangent, prop)
+        shapes = None if world is None else world.shapes
+        offsets = None if world is None else world.offsets
+        prop = escape_tangent(xs, centers, geo.keepout, shapes, offsets, speed)
         res = filter_step_moving(
             xs, prop, self.dt, self.basis.domain, centers, c_next, geo.keepout, self.u_max
         )
