@@ -40,10 +40,12 @@ def sweep_rows(
                 "error": "",
                 "phi_final": 1e-3 * (k + 1),
                 "coverage_final": SHARES[k % len(SHARES)],
+                "t_cov50": 0.2 + 0.1 * k,
                 "t_cov90": 0.3 + 0.1 * k,
                 "time_per_step_us": (10.0 if engine == "numba" else 300.0) + k,
                 "collision": False,
                 "samples_inside_obstacles": 0,
+                "agent_collisions": 0,
                 "min_obstacle_clearance": 0.01,
                 "min_agent_distance": 0.05,
             }

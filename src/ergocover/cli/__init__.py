@@ -164,6 +164,206 @@ def _resume(folder: Path) -> tuple[Any, Any]:
     return problem, sim
 
 
+def _open_resumed(
+    folder: Path, given: list[str], quiet: bool
+) -> tuple[Any, Any, Path, list[warnings.WarningMessage]]:
+    """``run --resume``: the problem and simulation of the checkpoint in ``folder``."""
+    if given:
+        _fail(
+            f"--resume {folder}: {and_list(given)} cannot be combined with --resume (the "
+            "run continues with the scenario, overrides and folder it was started with); "
+            f"for a different run use `ergocover run {folder / 'scenario.yaml'} --out "
+            "NEW_DIR --set ...`"
+        )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        problem, sim = _resume(folder)
+    _compile_first(problem, quiet)
+    return problem, sim, folder, caught
+
+
+def _open_new(
+    scenario: str | None,
+    overrides: list[str],
+    seed: int | None,
+    out: Path | None,
+    force: bool,
+    quiet: bool,
+) -> tuple[Any, Any, Path, list[warnings.WarningMessage]]:
+    """A new run: the problem checked (memory, disk), compiled for, and its folder made."""
+    from ergocover.api import prepare
+    from ergocover.sim.engine import Simulation
+    from ergocover.sim.records import RECORDS
+    from ergocover.sim.results import prepare_output_dir
+
+    problem = _guard(lambda: prepare(scenario or "paper-fig3", overrides, seed))
+    _check_memory(problem)
+    folder = out if out is not None else Path("out") / Path(problem.scenario.name).stem
+    _check_disk(problem, folder)
+    _compile_first(problem, quiet)  # before anything is written: Ctrl-C leaves nothing
+    created = not folder.exists()
+    try:
+        _guard(lambda: prepare_output_dir(folder, force))
+        # the records stream to DIR/records: memory stays flat, checkpoints hold the state
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            sim = Simulation(problem, folder / RECORDS)
+    except BaseException:
+        if created and folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()  # leave no empty folder behind: "nothing written"
+        raise
+    return problem, sim, folder, caught
+
+
+def _simulate(
+    problem: Any,
+    sim: Any,
+    folder: Path,
+    caught: list[warnings.WarningMessage],
+    quiet: bool,
+    fresh: bool,
+) -> bool:
+    """The run itself, with progress, checkpoints and a signal that stops it after a step;
+    returns whether it is complete."""
+    from ergocover.sim.engine import StopFlag
+    from ergocover.sim.results import save_checkpoint
+
+    for text in dict.fromkeys(str(w.message) for w in caught):  # e.g. LargeRunWarning, once
+        typer.echo(f"warning: {text}", err=True)
+    if problem.engine_notice is not None and not quiet:
+        typer.echo(problem.engine_notice, err=True)
+    progress = _Progress(not quiet)
+    every = problem.scenario.simulation.checkpoint_every
+
+    def save_state(state: dict[str, Any]) -> None:
+        _guard(lambda: save_checkpoint(folder, state))
+
+    flag = StopFlag()
+    # from here on a signal stops the run after the current step: a valid partial result
+    _signals.stop_with(flag)
+    if fresh:
+        # the resolved scenario goes first, so that a checkpoint can always be resumed
+        _guard(lambda: sim.save(folder))
+    notice = _CompileNotice(sim, not quiet and kernel_of(problem.controller) == "numba")
+    try:
+        during: dict[str, None] = {}  # each distinct message once, not every repeat
+
+        def keep(message: Any, category: type[Warning], *_: Any, **__: Any) -> None:
+            if not issubclass(category, UnprovenStepWarning):  # said below, with clearances
+                during.setdefault(str(message), None)
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            warnings.showwarning = keep
+            complete = _guard(  # e.g. the disk fills up under the streamed records
+                lambda: sim.run(
+                    progress=progress,
+                    stop=flag,
+                    checkpoint=save_state,
+                    checkpoint_every=every,
+                )
+            )
+    finally:
+        notice.cancel()
+    progress.close()
+    for text in during:
+        typer.echo(f"warning: {text}", err=True)
+    return bool(complete)
+
+
+def _save_result(problem: Any, sim: Any, folder: Path, complete: bool) -> Any:
+    """The result files, written whole (a signal waits), and the checkpoint kept or removed."""
+    from ergocover.sim.results import CHECKPOINT, save_checkpoint
+
+    _signals.defer()  # the result files are written whole, then the signal acts
+    from ergocover.sim.coverage import with_coverage  # the share seen by the sensors
+
+    radius = problem.scenario.sensor.radius
+    result = _guard(
+        lambda: sim.save(folder, amend=lambda r: with_coverage(r, radius, problem.shapes))
+    )
+    if complete:
+        (folder / CHECKPOINT).unlink(missing_ok=True)
+    else:
+        _guard(lambda: save_checkpoint(folder, sim.state()))
+    return result
+
+
+def _draw(
+    result: Any, folder: Path, complete: bool, plots: bool, animate_: bool, quiet: bool
+) -> None:
+    """The figures (and the animation), or a message saying which files are complete."""
+    from ergocover.sim.results import CHECKPOINT
+
+    if complete:
+        kept = f"{and_list(RESULT_FILES)} are complete"
+        again = [
+            f"`ergocover {cmd} {folder}`"
+            for cmd, on in (("plot", plots), ("animate", animate_))
+            if on
+        ]
+        redo = f"redraw with {and_list(again or [f'`ergocover plot {folder}`'])}"
+    else:
+        kept = f"the partial result ({and_list(RESULT_FILES)}) and {CHECKPOINT} are saved"
+        redo = f"continue the run with `ergocover run --resume {folder}`"
+    late, count = _signals.pending()
+    _signals.on_interrupt(f"interrupted while drawing figures; {kept}, {redo}")
+    # the signal that stopped a partial run still gets its figures; one more (or one that came
+    # as a complete run was ending) means: stop now
+    if late is not None and count > int(not complete) and (plots or animate_):
+        raise _signals.Interrupted(late, f"interrupted before drawing figures; {kept}, {redo}")
+    names: list[str] = list(FIGURES) if plots else []
+    if animate_:
+        from ergocover.viz.animation import video_available
+
+        names.append("animation.mp4" if video_available() else "animation.gif")
+
+    def draw() -> Any:
+        info = None
+        if plots:
+            from ergocover.viz.figures import plot_all
+
+            plot_all(result, folder)
+        if animate_:
+            from ergocover.viz.animation import render_animation
+
+            info = render_animation(result, folder)
+        return info
+
+    info = _guard(lambda: write_figures(folder, names, draw, kept, redo))
+    if info is not None and not quiet:
+        typer.echo(info.line())
+
+
+def _finish(problem: Any, result: Any, folder: Path, quiet: bool) -> None:
+    """The one-line report, the run's warnings and its exit code (3: a broken promise)."""
+    name = problem.scenario.name
+    s = result.summary
+    # the engine that ran ("auto" resolved): the controller's kernel
+    ran_on = kernel_of(problem.controller)  # the peers are numpy
+    if not quiet:
+        typer.echo(report_line(s, name, problem.config.dt, ran_on, folder))
+        margins = problem.obstacles.margins
+        failures = sum(e.kind == "fail" for e in problem.events)
+        smallest = float(margins.min()) if margins.size else math.inf
+        for text in run_warnings(s, smallest, failures):
+            typer.echo(f"warning: {text}", err=True)
+    avoid = problem.scenario.avoidance
+    broken = broken_promise(s, avoid.enabled and avoid.safety_filter)
+    if broken is not None:  # said even with --quiet: the exit code needs its reason
+        typer.echo(f"error: {broken}", err=True)
+    if not s["complete"]:
+        typer.echo(
+            f"interrupted after {s['steps_completed']} steps; partial result in {folder}; "
+            f"continue with: ergocover run --resume {folder}",
+            err=True,
+        )
+    if broken is not None:
+        raise typer.Exit(BROKEN_PROMISE)
+    if not s["complete"]:
+        raise typer.Exit(1)
+
+
 @app.command()
 @_signals.handling
 def run(
@@ -262,15 +462,6 @@ def run(
         else f"interrupted before the run resumed; {resume} is unchanged; resume it with "
         f"`ergocover run --resume {resume}`"
     )
-    from ergocover.api import prepare
-    from ergocover.sim.engine import Simulation, StopFlag
-    from ergocover.sim.records import RECORDS
-    from ergocover.sim.results import (
-        CHECKPOINT,
-        prepare_output_dir,
-        save_checkpoint,
-    )
-
     if resume is not None:
         given = [
             flag
@@ -283,152 +474,16 @@ def run(
             )
             if value is not None
         ]
-        if given:
-            _fail(
-                f"--resume {resume}: {and_list(given)} cannot be combined with --resume (the "
-                "run continues with the scenario, overrides and folder it was started with); "
-                f"for a different run use `ergocover run {resume / 'scenario.yaml'} --out "
-                "NEW_DIR --set ...`"
-            )
-        folder = resume
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            problem, sim = _resume(folder)
-        _compile_first(problem, quiet)
+        problem, sim, folder, caught = _open_resumed(resume, given, quiet)
     else:
         overrides = list(set_ or [])
         if record_every is not None:
             overrides.append(f"simulation.record_every={record_every}")
-        problem = _guard(lambda: prepare(scenario or "paper-fig3", overrides, seed))
-        _check_memory(problem)
-        folder = out if out is not None else Path("out") / Path(problem.scenario.name).stem
-        _check_disk(problem, folder)
-        _compile_first(problem, quiet)  # before anything is written: Ctrl-C leaves nothing
-        created = not folder.exists()
-        try:
-            _guard(lambda: prepare_output_dir(folder, force))
-            # the records stream to DIR/records: memory stays flat, checkpoints hold the state
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                sim = Simulation(problem, folder / RECORDS)
-        except BaseException:
-            if created and folder.is_dir() and not any(folder.iterdir()):
-                folder.rmdir()  # leave no empty folder behind: "nothing written"
-            raise
-    for text in dict.fromkeys(str(w.message) for w in caught):  # e.g. LargeRunWarning, once
-        typer.echo(f"warning: {text}", err=True)
-    if problem.engine_notice is not None and not quiet:
-        typer.echo(problem.engine_notice, err=True)
-    name = problem.scenario.name
-    progress = _Progress(not quiet)
-    every = problem.scenario.simulation.checkpoint_every
-
-    def save_state(state: dict[str, Any]) -> None:
-        _guard(lambda: save_checkpoint(folder, state))
-
-    flag = StopFlag()
-    # from here on a signal stops the run after the current step: a valid partial result
-    _signals.stop_with(flag)
-    if resume is None:
-        # the resolved scenario goes first, so that a checkpoint can always be resumed
-        _guard(lambda: sim.save(folder))
-    notice = _CompileNotice(sim, not quiet and kernel_of(problem.controller) == "numba")
-    try:
-        during: dict[str, None] = {}  # each distinct message once, not every repeat
-
-        def keep(message: Any, category: type[Warning], *_: Any, **__: Any) -> None:
-            if not issubclass(category, UnprovenStepWarning):  # said below, with clearances
-                during.setdefault(str(message), None)
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("always")
-            warnings.showwarning = keep
-            complete = _guard(  # e.g. the disk fills up under the streamed records
-                lambda: sim.run(
-                    progress=progress,
-                    stop=flag,
-                    checkpoint=save_state,
-                    checkpoint_every=every,
-                )
-            )
-    finally:
-        notice.cancel()
-    progress.close()
-    for text in during:
-        typer.echo(f"warning: {text}", err=True)
-    _signals.defer()  # the result files are written whole, then the signal acts
-    from ergocover.sim.coverage import with_coverage  # the share seen by the sensors
-
-    radius = problem.scenario.sensor.radius
-    result = _guard(
-        lambda: sim.save(folder, amend=lambda r: with_coverage(r, radius, problem.shapes))
-    )
-    if complete:
-        (folder / CHECKPOINT).unlink(missing_ok=True)
-    else:
-        _guard(lambda: save_checkpoint(folder, sim.state()))
-    if complete:
-        kept = f"{and_list(RESULT_FILES)} are complete"
-        again = [
-            f"`ergocover {cmd} {folder}`"
-            for cmd, on in (("plot", plots), ("animate", animate_))
-            if on
-        ]
-        redo = f"redraw with {and_list(again or [f'`ergocover plot {folder}`'])}"
-    else:
-        kept = f"the partial result ({and_list(RESULT_FILES)}) and {CHECKPOINT} are saved"
-        redo = f"continue the run with `ergocover run --resume {folder}`"
-    late, count = _signals.pending()
-    _signals.on_interrupt(f"interrupted while drawing figures; {kept}, {redo}")
-    # the signal that stopped a partial run still gets its figures; one more (or one that came
-    # as a complete run was ending) means: stop now
-    if late is not None and count > int(not complete) and (plots or animate_):
-        raise _signals.Interrupted(late, f"interrupted before drawing figures; {kept}, {redo}")
-    names: list[str] = list(FIGURES) if plots else []
-    if animate_:
-        from ergocover.viz.animation import video_available
-
-        names.append("animation.mp4" if video_available() else "animation.gif")
-
-    def draw() -> Any:
-        info = None
-        if plots:
-            from ergocover.viz.figures import plot_all
-
-            plot_all(result, folder)
-        if animate_:
-            from ergocover.viz.animation import render_animation
-
-            info = render_animation(result, folder)
-        return info
-
-    info = _guard(lambda: write_figures(folder, names, draw, kept, redo))
-    if info is not None and not quiet:
-        typer.echo(info.line())
-    s = result.summary
-    # the engine that ran ("auto" resolved): the controller's kernel
-    ran_on = kernel_of(problem.controller)  # the peers are numpy
-    if not quiet:
-        typer.echo(report_line(s, name, problem.config.dt, ran_on, folder))
-        margins = problem.obstacles.margins
-        failures = sum(e.kind == "fail" for e in problem.events)
-        smallest = float(margins.min()) if margins.size else math.inf
-        for text in run_warnings(s, smallest, failures):
-            typer.echo(f"warning: {text}", err=True)
-    avoid = problem.scenario.avoidance
-    broken = broken_promise(s, avoid.enabled and avoid.safety_filter)
-    if broken is not None:  # said even with --quiet: the exit code needs its reason
-        typer.echo(f"error: {broken}", err=True)
-    if not s["complete"]:
-        typer.echo(
-            f"interrupted after {s['steps_completed']} steps; partial result in {folder}; "
-            f"continue with: ergocover run --resume {folder}",
-            err=True,
-        )
-    if broken is not None:
-        raise typer.Exit(BROKEN_PROMISE)
-    if not s["complete"]:
-        raise typer.Exit(1)
+        problem, sim, folder, caught = _open_new(scenario, overrides, seed, out, force, quiet)
+    complete = _simulate(problem, sim, folder, caught, quiet, fresh=resume is None)
+    result = _save_result(problem, sim, folder, complete)
+    _draw(result, folder, complete, plots, animate_, quiet)
+    _finish(problem, result, folder, quiet)
 
 
 @app.command()
