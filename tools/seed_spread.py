@@ -108,7 +108,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     """The README's table: medians with [min, max] over the starts."""
     head = (
         "| scenario | phi(T/10) | phi(T/2) | phi(T) | min clearance | closest agents | "
-        "inside / outside / below keep-out (all runs) | wall time |\n" + "|---" * 8 + "|"
+        "inside / outside / below keep-out (all runs) | run time (median) |\n" + "|---" * 8 + "|"
     )
     lines = [head]
     for e in rows:

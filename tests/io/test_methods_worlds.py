@@ -12,6 +12,7 @@ small ones here, many longer ones behind ``@pytest.mark.long``.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -263,6 +264,11 @@ def test_peers_are_safe_in_random_shape_worlds(method: str, seed: int) -> None:
 @pytest.mark.long
 @pytest.mark.parametrize("method", PEERS)
 @given(seed=st.integers(0, 100_000))
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# 12 worlds per peer in CI's long run (about 3 minutes on 2 cores), 60 with --slow
+@settings(
+    max_examples=60 if os.environ.get("ERGOCOVER_SLOW") else 12,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
 def test_peers_are_safe_in_many_longer_random_shape_worlds(method: str, seed: int) -> None:
     _run_random_world(seed, method, duration=1.0)

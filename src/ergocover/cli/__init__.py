@@ -76,8 +76,9 @@ class _Progress:
 class _CompileNotice:
     """A line on stderr when the first step has not finished after a few seconds.
 
-    On a machine where the numba kernels are not cached yet, the first step compiles them
-    (about 90 s on a 2-core machine, once): without a word the run would look hung.
+    The child of :mod:`ergocover.cli._warm` compiles what the first block needs; a kernel it
+    did not reach (or all of them, if it failed) compiles in this process on first use, and
+    without a word the run would look hung.
     """
 
     def __init__(self, sim: Any, enabled: bool, after: float = 3.0) -> None:
@@ -92,8 +93,8 @@ class _CompileNotice:
     def _fire(self) -> None:
         if self.sim.done == 0:
             sys.stderr.write(
-                "note: compiling the numba kernels for this machine (the first run only, "
-                "about 90 s; they are cached, later runs start at once)\n"
+                "note: compiling numba kernels for this machine in this process (once; "
+                "they are cached, later runs start at once)\n"
             )
             sys.stderr.flush()
 
