@@ -272,3 +272,24 @@ def test_read_only_and_strided_measurements_reach_the_kernels_as_plain_arrays() 
     np.testing.assert_array_equal(ob.positions, x)
     plain = Observation.of(positions=x, velocities=np.zeros_like(x))
     assert check_observation(plain, 2, 2) is plain  # nothing to copy: the same object
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
+def test_recover_says_when_no_braking_keeps_an_agent_out(kernel: str) -> None:
+    # in the margin, 0.001 above the surface of the obstacle at (0.3, 0.3) and heading into it:
+    # full braking needs more room than that, so no control is proven safe; recover acts and
+    # says so
+    x = np.array([[0.3, 0.3 + 0.1 + 0.001], [0.8, 0.2]])
+    v = np.array([[0.0, -0.3], [0.0, 0.0]])
+    ctrl = _controller(kernel, on_unsafe="recover")
+    assert braking_distance(np.array([0.3]), ctrl.f_max, ctrl.dt)[0] > 0.001
+    with pytest.warns(UnsafeStateWarning, match="agent 0 is not kept clear of a static obstacle"):
+        u = ctrl.step(positions=x, velocities=v)
+    assert np.all(np.linalg.norm(u, axis=1) <= ctrl.f_max * (1 + 1e-12))
+    assert ctrl.stats.recoveries >= 1
+    # without recover the same state is refused
+    strict = _controller(kernel)
+    from ergocover.core.errors import UnsafeStateError
+
+    with pytest.raises(UnsafeStateError):
+        strict.step(positions=x, velocities=v)

@@ -157,6 +157,13 @@ def ergodic_force(
     return np.asarray(u)
 
 
+#: What an agent is whose full braking path is not clear (the recover warning).
+_NOT_SAVED = (
+    "not kept clear of a static obstacle, a shape or the domain's walls by full braking (too "
+    "fast to stop, or already past one)"
+)
+
+
 @dataclass
 class _World:
     """What one step of :class:`SecondOrderController` sees (see ``_world``)."""
@@ -689,6 +696,15 @@ class SecondOrderController:
             return
         if self.on_unsafe == "recover":
             self.stats.recoveries += int((~clear).sum())
+            # said, not hidden: the filter turns (the escape fan) or brakes them, but no
+            # control is proven to keep such an agent out
+            warnings.warn(
+                f"unsafe measured state: {describe_agents(~clear, _NOT_SAVED)}; on_unsafe="
+                "'recover' turns or brakes them as best it can (stats.recoveries), but no "
+                "control is proven to keep them out; check the measurements",
+                UnsafeStateWarning,
+                stacklevel=user_stacklevel(),
+            )
             return
         lost = np.flatnonzero(~clear)
         where = []
