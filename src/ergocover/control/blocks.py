@@ -145,6 +145,54 @@ class BlockStepper(Protocol):
         ...
 
 
+def write_record(
+    r_t: FloatArray,
+    r_pos: FloatArray,
+    r_ctl: FloatArray,
+    r: int,
+    done: int,
+    dt: float,
+    x: FloatArray,
+    u: FloatArray,
+    u_sum: FloatArray,
+    every: int,
+    k: int,
+    n_steps: int,
+) -> None:
+    """Write record ``r`` after step ``done``: its time, the positions and the controls.
+
+    A primitive of both engines: the engine's per-step path calls it, and the compiled block
+    loops of both orders (:mod:`ergocover.control._kernels`) compile this same function. With
+    ``every > 1`` the control recorded is the mean of the steps since the record before
+    (``u_sum`` over their number), and ``u_sum`` starts again from zero.
+
+    Parameters
+    ----------
+    r_t, r_pos, r_ctl
+        The records' times ``(R,)``, positions and controls ``(R, N, n)``.
+    r
+        The record's row.
+    done
+        Steps done, this one included.
+    dt
+        The step.
+    x, u
+        ``(N, n)`` positions after the step and its control.
+    u_sum
+        ``(N, n)`` sum of the controls since the last record (``every > 1``); reset here.
+    every, k, n_steps
+        Steps between records, the record's number and the steps of the run.
+    """
+    r_t[r] = done * dt
+    r_pos[r] = x
+    if every == 1:
+        r_ctl[r] = u
+    else:
+        span = done - min((k - 1) * every, n_steps)
+        r_ctl[r] = u_sum / span
+        u_sum[:] = 0.0
+
+
 def kernel_of(ctrl: object) -> str:
     """The step kernel a controller runs: its ``kernel``, or ``"numpy"`` (the peers).
 

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from ergocover._version import __version__
 from ergocover.control.avoidance import agent_pairs
-from ergocover.control.blocks import BlockRecord, BlockStepper, kernel_of
+from ergocover.control.blocks import BlockRecord, BlockStepper, kernel_of, write_record
 from ergocover.control.contract import (
     ControllerStats,
     Observation,
@@ -532,7 +532,7 @@ class Simulation:
         window = self._window
         # without events every agent is active all the time: skip the index gathers
         everyone = not self._events
-        every_step = cfg.record_every == 1
+        every_step = every == 1  # as the compiled loops and write_record decide
         block = self._block
         n_agents, ndim = self.x.shape
         bx = self._bx = np.empty((block, n_agents, ndim))
@@ -708,16 +708,11 @@ class Simulation:
                         # lean record: the clearance comes with the flush; static obstacle
                         # centres are filled in when the window is written
                         r = k - buf.base
-                        r_t[r] = done * dt
-                        r_pos[r] = x
+                        write_record(
+                            r_t, r_pos, r_ctl, r, done, dt, x, u, self.u_sum, every, k, n_steps
+                        )
                         if second:
                             r_vel[r] = v
-                        if every_step:
-                            r_ctl[r] = u
-                        else:
-                            span = done - min((k - 1) * every, n_steps)
-                            np.divide(self.u_sum, span, out=r_ctl[r])
-                            self.u_sum[...] = 0.0
                         r_phi[r] = ctrl.phi
                         if moving:
                             r_cen[r] = c_end

@@ -52,7 +52,7 @@ from numpy.typing import NDArray
 
 from ergocover.control import avoidance
 from ergocover.control.avoidance import AvoidanceOptions
-from ergocover.control.blocks import BlockRecord
+from ergocover.control.blocks import BlockRecord, write_record
 from ergocover.control.safety import static, team
 from ergocover.core import _linalg, _tolerances
 from ergocover.core.basis import FourierBasis
@@ -316,6 +316,7 @@ PRIMITIVES = (
     static.first_contact,
     static.filter_near,
     advance_clock,
+    write_record,
 )
 for _fn in PRIMITIVES:
     register_jitable(_fn)
@@ -1813,18 +1814,9 @@ def _block_entry(token: int):
                 u_sum += u
             if recorded:
                 r = k - base
-                r_t[r] = done * dt
-                r_pos[r] = x
+                write_record(r_t, r_pos, r_ctl, r, done, dt, x, u, u_sum, every, k, n_steps)
                 if moving:
                     r_cen[r] = c_next[s]
-                if every == 1:
-                    r_ctl[r] = u
-                else:
-                    span = done - min((k - 1) * every, n_steps)
-                    for j in range(n_agents):
-                        for i in range(ndim):
-                            r_ctl[r, j, i] = u_sum[j, i] / span
-                    u_sum[:] = 0.0
                 r_phi[r] = _phi(traj_full, agent_time, mu_full, lam_flat, phi_buf)
                 k += 1
             s += 1

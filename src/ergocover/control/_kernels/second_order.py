@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 from ergocover.control import avoidance
 from ergocover.control._kernels import first_order as _numba
-from ergocover.control.blocks import BlockRecord
+from ergocover.control.blocks import BlockRecord, write_record
 from ergocover.control.safety import braking, static
 from ergocover.core import _tolerances
 from ergocover.core.metric import advance_clock
@@ -852,19 +852,10 @@ def _block_entry(token: int):
                 u_sum += out
             if recorded:
                 r = k - base
-                r_t[r] = done * dt
-                r_pos[r] = x
+                write_record(r_t, r_pos, r_ctl, r, done, dt, x, out, u_sum, every, k, n_steps)
                 r_vel[r] = v
                 if moving:
                     r_cen[r] = c_next[s]
-                if every == 1:
-                    r_ctl[r] = out
-                else:
-                    span = done - min((k - 1) * every, n_steps)
-                    for j in range(n_agents):
-                        for i in range(ndim):
-                            r_ctl[r, j, i] = u_sum[j, i] / span
-                    u_sum[:] = 0.0
                 r_phi[r] = _numba._phi(traj_full, agent_time, mu_full, lam_flat, phi_buf)
                 k += 1
             s += 1
