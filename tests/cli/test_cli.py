@@ -687,7 +687,7 @@ def test_a_first_step_that_compiles_is_announced(capsys: pytest.CaptureFixture[s
     notice = _CompileNotice(waiting, True, after=0.01)
     time.sleep(0.3)
     notice.cancel()
-    assert "compiling the numba kernels" in capsys.readouterr().err
+    assert "note: compiling numba kernels" in capsys.readouterr().err
     stepping = SimpleNamespace(done=5)
     _CompileNotice(stepping, True, after=0.01)
     _CompileNotice(waiting, False, after=0.01)  # quiet, or the numpy engine
