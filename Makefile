@@ -12,7 +12,7 @@ EXTRAS := dev,video,fast,sweep
 CONSTRAINTS := constraints/ci.txt
 PIP_VERSION := 26.3.1
 
-.PHONY: demo test test-long test-slow lint layers bench constraints clean
+.PHONY: demo test test-long test-slow lint layers bench constraints clean kernels
 
 $(BIN)/python:
 	@echo "creating the virtual environment $(VENV)"
@@ -30,11 +30,19 @@ demo: $(STAMP)
 # the README's test command: everything but the long runs (marker `long`, run by test-long),
 # on every core (pytest-xdist; JOBS=1 for one process)
 JOBS ?= auto
-test: $(STAMP)
+test: kernels
 	$(BIN)/python -m pytest -q -n $(JOBS) -m "not long"
 
-test-long: $(STAMP)
+test-long: kernels
 	$(BIN)/python -m pytest -q -n $(JOBS) -m long
+
+# the numba kernels of both orders compiled once (as a user's first run does, in its child
+# process), before the test workers start: each worker would otherwise compile them itself;
+# seconds when they are cached already
+kernels: $(STAMP)
+	@tmp=$$(mktemp -d) && for s in paper-fig3 paper-fig7; do \
+	  $(BIN)/ergocover run $$s -q --no-plots --out $$tmp/$$s --set simulation.duration=0.01 \
+	  || exit 1; done; rm -rf $$tmp
 
 test-slow: $(STAMP)
 	$(BIN)/python -m pytest -q --slow

@@ -160,7 +160,9 @@ def test_step_matches_reference(
     ctrl = _controller(n, m, avoidance)
     traj = np.zeros(ctrl.basis.shape)
     agent_time = 0.0
-    for step in range(4):
+    # four steps (the metric's memory builds up); one for the large teams, whose reference
+    # step in plain loops takes most of a minute
+    for step in range(4 if n_agents < 100 else 1):
         x = _states(ctrl, n_agents, seed=step)
         u_ref, traj, b_ref = _reference_step(ctrl, traj, agent_time, x)
         agent_time += n_agents * ctrl.dt
