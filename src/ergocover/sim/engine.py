@@ -61,6 +61,7 @@ from ergocover.sim.results import Result, save_result
 from ergocover.sim.summary import Summary
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 ProgressFn = Callable[[int, int, float, float], None]
 CheckpointFn = Callable[[dict[str, Any]], None]
@@ -529,7 +530,6 @@ class Simulation:
         moving = p.moving
         motion = p.motion
         second = self.second
-        window = self._window
         # without events every agent is active all the time: skip the index gathers
         everyone = not self._events
         every_step = every == 1  # as the compiled loops and write_record decide
@@ -541,7 +541,7 @@ class Simulation:
         bc = self._bc = np.empty((block, radii.size, ndim)) if moving else bx[:0]
         shapes_moving = self._shapes_moving
         n_sh = self._n_shapes
-        bs = self._bs = np.empty((block, n_sh, ndim)) if shapes_moving else bx[:0]
+        self._bs = np.empty((block, n_sh, ndim)) if shapes_moving else bx[:0]
         s_now: FloatArray | None = None
         s_next: FloatArray | None = None
         s_vel: FloatArray | None = None
@@ -561,7 +561,6 @@ class Simulation:
         r_t, r_pos, r_ctl, r_phi = rows["t"], rows["positions"], rows["controls"], rows["phi"]
         r_vel = rows["velocities"] if second else r_pos
         r_cen = rows["obstacle_centers"]
-        r_shp = rows["shape_offsets"] if shapes_moving else r_pos
         # the step of the next record: 0, every, 2 every, ... and always the last step
         due = min(self.k * every, n_steps)
         # the compiled engine loop: circles, every agent active (both orders); with events,
@@ -601,18 +600,13 @@ class Simulation:
                 if remask_every is not None and i % remask_every == 0 and i > 0:
                     self._remask(t)
                 if blocks and i >= retry and (everyone or self._may_block()):
-                    # a block ends where the per-step path does something between steps
-                    limit = min(n_steps - i, block - self._nbuf, window - i % window)
-                    if not everyone:  # the steps after which events apply take the full path
-                        later = event_steps[np.searchsorted(event_steps, i + 1) :]
-                        if later.size:
-                            limit = min(limit, int(later[0]) - i - 1)
-                    if remask_every is not None:  # the target is re-masked between blocks
-                        limit = min(limit, remask_every - i % remask_every)
-                    if progress is not None:
-                        limit = min(limit, progress_every - i % progress_every)
-                    if checkpoint is not None and checkpoint_every:
-                        limit = min(limit, checkpoint_every - i % checkpoint_every)
+                    limit = self._block_limit(
+                        i,
+                        None if everyone else event_steps,
+                        remask_every,
+                        progress_every if progress is not None else 0,
+                        checkpoint_every if checkpoint is not None else 0,
+                    )
                     rec.start(i, self.k, buf.base, self._nbuf)
                     x = self.x if self.x.flags.c_contiguous else np.ascontiguousarray(self.x)
                     if second:
@@ -704,50 +698,9 @@ class Simulation:
                 recorded = done == due
                 c_end = static_centers if c_next is None else c_next
                 if everyone:
-                    if recorded:
-                        # lean record: the clearance comes with the flush; static obstacle
-                        # centres are filled in when the window is written
-                        r = k - buf.base
-                        write_record(
-                            r_t, r_pos, r_ctl, r, done, dt, x, u, self.u_sum, every, k, n_steps
-                        )
-                        if second:
-                            r_vel[r] = v
-                        r_phi[r] = ctrl.phi
-                        if moving:
-                            r_cen[r] = c_end
-                        if shapes_moving:
-                            r_shp[r] = s_next
-                        self.k = k + 1
-                    # safety bookkeeping in blocks of steps: one vectorised check per block
-                    j = self._nbuf
-                    bx[j] = x
-                    bu[j] = u
-                    if second:
-                        bv[j] = v
-                    if moving:
-                        bc[j] = c_end
-                    if shapes_moving:
-                        bs[j] = s_next
-                    brec[j] = k if recorded else -1
-                    self._nbuf = j + 1
-                    if j + 1 == block:
-                        self._flush()  # also fills in the clearance of the records above
+                    self._lean_step(done, k, recorded, x, u, v, c_end, s_next)
                 else:
-                    cmin, amin = self._check_step(x, u, v if second else None, c_end, s_next)
-                    if (done in self._events or self.pending.size) and self._apply_events(done):
-                        # the record shows the team after the events (a joined agent, a
-                        # failed pair); the step itself was checked above, before them
-                        cmin = self._clearance(self.x[self.active], c_end, s_next)
-                        amin = self._agent_distances(
-                            self.x[self.active][None], self._parked(), count=False
-                        )[0]
-                        self.min_agent = min(self.min_agent, float(amin))
-                    if recorded:
-                        self._record(k, cmin, amin, c_end, done - min((k - 1) * every, n_steps))
-                        if shapes_moving:
-                            buf.rows["shape_offsets"][k - buf.base] = s_next
-                        self.k = k + 1
+                    self._full_step(done, k, recorded, x, u, v, c_end, s_next)
                 if recorded:
                     due = min(self.k * every, n_steps)
                     if self.k - buf.base == cap:
@@ -759,6 +712,108 @@ class Simulation:
             self._flush()
             self.wall += time.perf_counter() - t_start
         return self.done == self.steps
+
+    def _block_limit(
+        self,
+        i: int,
+        event_steps: IntArray | None,
+        remask_every: int | None,
+        progress_every: int,
+        checkpoint_every: int,
+    ) -> int:
+        """How many steps the block starting after step ``i`` may take: it ends where the
+        per-step path does something between steps (records flushed, the stuck window, events,
+        a re-mask, progress, a checkpoint; 0 for the last two: none)."""
+        limit = min(self.steps - i, self._block - self._nbuf, self._window - i % self._window)
+        if event_steps is not None:  # the steps after which events apply take the full path
+            later = event_steps[np.searchsorted(event_steps, i + 1) :]
+            if later.size:
+                limit = min(limit, int(later[0]) - i - 1)
+        for every in (remask_every or 0, progress_every, checkpoint_every):
+            if every:
+                limit = min(limit, every - i % every)
+        return limit
+
+    def _lean_step(
+        self,
+        done: int,
+        k: int,
+        recorded: bool,
+        x: FloatArray,
+        u: FloatArray,
+        v: FloatArray,
+        c_end: FloatArray,
+        s_next: FloatArray | None,
+    ) -> None:
+        """After a step of the whole team: its record (if due) and its place in the block of
+        steps whose safety is checked at once (:meth:`_flush`)."""
+        second, moving, shapes_moving = self.second, self.problem.moving, self._shapes_moving
+        if recorded:
+            # lean record: the clearance comes with the flush; static obstacle centres are
+            # filled in when the window is written
+            rows = self.buf.rows
+            r = k - self.buf.base
+            write_record(
+                rows["t"],
+                rows["positions"],
+                rows["controls"],
+                r,
+                done,
+                self.dt,
+                x,
+                u,
+                self.u_sum,
+                self.every,
+                k,
+                self.steps,
+            )
+            if second:
+                rows["velocities"][r] = v
+            rows["phi"][r] = self.ctrl.phi
+            if moving:
+                rows["obstacle_centers"][r] = c_end
+            if shapes_moving:
+                rows["shape_offsets"][r] = s_next
+            self.k = k + 1
+        # safety bookkeeping in blocks of steps: one vectorised check per block
+        j = self._nbuf
+        self._bx[j] = x
+        self._bu[j] = u
+        if second:
+            self._bv[j] = v
+        if moving:
+            self._bc[j] = c_end
+        if shapes_moving:
+            self._bs[j] = s_next
+        self._brec[j] = k if recorded else -1
+        self._nbuf = j + 1
+        if j + 1 == self._block:
+            self._flush()  # also fills in the clearance of the records above
+
+    def _full_step(
+        self,
+        done: int,
+        k: int,
+        recorded: bool,
+        x: FloatArray,
+        u: FloatArray,
+        v: FloatArray,
+        c_end: FloatArray,
+        s_next: FloatArray | None,
+    ) -> None:
+        """After a step of the active agents: its checks, the events due, and its record."""
+        cmin, amin = self._check_step(x, u, v if self.second else None, c_end, s_next)
+        if (done in self._events or self.pending.size) and self._apply_events(done):
+            # the record shows the team after the events (a joined agent, a failed pair); the
+            # step itself was checked above, before them
+            cmin = self._clearance(self.x[self.active], c_end, s_next)
+            amin = self._agent_distances(self.x[self.active][None], self._parked(), count=False)[0]
+            self.min_agent = min(self.min_agent, float(amin))
+        if recorded:
+            self._record(k, cmin, amin, c_end, done - min((k - 1) * self.every, self.steps))
+            if self._shapes_moving:
+                self.buf.rows["shape_offsets"][k - self.buf.base] = s_next
+            self.k = k + 1
 
     def _between_steps(
         self,
