@@ -183,7 +183,7 @@ def test_moving_obstacles_and_agent_events(tmp_path: Path) -> None:
         if i > 0:
             assert len(segs) == len(alphas) > 0
             assert 0.0 <= alphas.min() < alphas.max() <= 0.9  # fading with age
-        assert scene.stamp.get_text() == f"t = {res.t[i]:.3f}"
+        assert scene.stamp.get_text() == f"t = {res.t[i]:.3f} s"
         x = np.asarray(scene.phi_line.get_data()[0])
         assert len(x) == i and (i == 0 or x[-1] == res.t[i])
     # the frames differ as the obstacle moves

@@ -19,7 +19,7 @@ import ergocover
 from ergocover.sim.results import Result, load_result, save_result
 from ergocover.viz import density, style
 from ergocover.viz.animation import _Scene
-from ergocover.viz.figures import draw_snapshot, draw_snapshot_3d, plot_snapshots
+from ergocover.viz.figures import draw_snapshot, draw_snapshot_3d, plot_metric, plot_snapshots
 from ergocover.viz.shapes import circle_margins
 
 NUMPY = "simulation.engine=numpy"
@@ -154,6 +154,17 @@ def test_map_axes_are_in_metres(office: Result) -> None:
     _fig, ax = plt.subplots()
     draw_snapshot(ax, plain, 10)
     assert (ax.get_xlabel(), ax.get_ylabel()) == ("x", "y")
+    plt.close("all")
+
+
+def test_time_is_in_seconds_in_every_figure(mixed: Result) -> None:
+    drawn = plot_snapshots(mixed, pyplot=False)
+    assert all(p.ax.get_title().endswith(" s") for p in drawn.panels[0])
+    metric = plot_metric(mixed, pyplot=False)
+    assert metric.ax.get_xlabel() == "t (s)"
+    scene = _Scene(mixed, 0.5, 320)
+    scene.update(0)
+    assert scene.stamp.get_text().endswith(" s")
     plt.close("all")
 
 

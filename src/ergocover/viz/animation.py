@@ -438,7 +438,7 @@ class _Scene:
             ins.xaxis.set_minor_formatter(NullFormatter())
             ins.yaxis.set_minor_formatter(NullFormatter())
             ins.set_title(r"$\phi(t)$", fontsize=8 * fs, pad=2)
-            ins.set_xlabel("t", fontsize=7 * fs, labelpad=0)
+            ins.set_xlabel("t (s)", fontsize=7 * fs, labelpad=0)
             ins.grid(True, which="major", alpha=0.3)
             (self.phi_line,) = ins.plot([], [], color="C0", lw=1.0)
             (self.phi_dot,) = ins.plot([], [], "o", color="C3", ms=3.5)
@@ -512,7 +512,7 @@ class _Scene:
                 self.phi_dot.set_data([t[upto[-1]]], [res.phi[upto[-1]]])
             else:
                 self.phi_dot.set_data([], [])
-        self.stamp.set_text("t = " + self.t_fmt.format(now))
+        self.stamp.set_text("t = " + self.t_fmt.format(now) + " s")
 
     def _trail_records(self, i: int) -> NDArray[np.intp] | None:
         """The records of the trails at frame ``i`` (at most ``_TRAIL_SEGMENTS + 1``)."""

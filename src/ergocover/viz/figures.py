@@ -289,7 +289,7 @@ def draw_snapshot(
     ax.set_xlabel(style.axis_label(result, i))
     ax.set_ylabel(style.axis_label(result, j))
     fit_markers(panel, result)
-    stamp = f"t = {result.t[index]:.3g}"
+    stamp = f"t = {result.t[index]:.3g} s"
     if result.ndim == 3:
         names = f"{style.AXIS_NAMES[i]}-{style.AXIS_NAMES[j]}"
         ax.set_title(f"{names} projection, {stamp}", fontsize=10)
@@ -602,7 +602,7 @@ def plot_metric(result: Result, ax: Any = None, *, pyplot: bool = True) -> Metri
                 color=shade,
             )
         )
-    ax.set_xlabel("t")
+    ax.set_xlabel("t (s)")
     ax.set_ylabel(r"$\phi(t)$")
     text, look = style.heading(result, "ergodic metric")
     heading = ax.set_title(text, fontsize=10, **look)
