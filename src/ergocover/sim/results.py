@@ -775,7 +775,10 @@ def load_result(path: Path, require_summary: bool = False) -> Result:
     npz = folder / "result.npz"
     records = folder / RECORDS
     if not npz.exists() and not records.is_dir():
-        raise OutputError(f"{folder}: no result.npz here; run `ergocover run --out {folder}` first")
+        raise OutputError(
+            f"{folder}: no result.npz here; run a scenario into it first (`ergocover run "
+            f"SCENARIO --out {folder}`; `ergocover scenarios` lists the built-ins)"
+        )
     if npz.is_dir():
         raise OutputError(f"{npz}: is a folder, not a result file")
     try:
