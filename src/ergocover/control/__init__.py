@@ -11,9 +11,9 @@ blocks
     the typed record an engine hands to it (:class:`~ergocover.control.blocks.BlockRecord`).
 first_order, second_order
     The ergodic laws for velocity- and force-bounded agents (eq. 16-18, 21, 24-25, 29-32).
-_first_order_team
-    The first-order controller's pair keeping (a base class of it): measured pairs too
-    close, and the pair filter after the obstacle filters.
+_first_order_team, _second_order_team
+    Each controller's pair keeping (a base class of it): measured pairs too close, and the
+    pair filter after the obstacle filters.
 avoidance
     Blending the ergodic direction with the obstacles' fields, pairs of nearby agents.
 speed_scaling
