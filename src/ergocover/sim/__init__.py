@@ -9,6 +9,9 @@ problem
 engine
     Explicit Euler steps of any contract controller with its dynamics, safety bookkeeping at
     every step, agent events, checkpoints and resume.
+_events
+    A run's agent events (failures, joins, the failed agents that stay put), a base class of
+    the simulation.
 results
     :class:`~ergocover.sim.results.Result` and its files (written atomically).
 summary
