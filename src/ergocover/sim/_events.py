@@ -18,6 +18,7 @@ from ergocover.control.safety.braking import brake_velocity, braking_distance
 from ergocover.core.errors import NoAgentsLeftWarning, user_stacklevel
 
 if TYPE_CHECKING:
+    from ergocover.control.contract import Controller
     from ergocover.geometry.shapes import ShapeSet
     from ergocover.sim.problem import Problem, SimConfig
 
@@ -30,7 +31,7 @@ class EventSteps:
     if TYPE_CHECKING:  # what they read of the simulation
         problem: Problem
         config: SimConfig
-        ctrl: Any
+        ctrl: Controller
         dt: float
         steps: int
         second: bool
