@@ -108,6 +108,7 @@ print(*failed, sep="\\n")
     r = _python(code, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == [
+        "ergocover.control._kernels.checks: No module named 'numba'",
         "ergocover.control._kernels.first_order: No module named 'numba'",
         "ergocover.control._kernels.second_order: No module named 'numba'",
     ]

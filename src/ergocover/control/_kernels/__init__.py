@@ -3,8 +3,11 @@
 Modules
 -------
 first_order
-    The compiled first-order step (eq. 16-18, 24-29 and the safety filters), its block loop,
-    the compiled ``phi`` (eq. 2) and the closest-pair search on a cell grid.
+    The compiled first-order step (eq. 16-18, 24-29 and the safety filters), its block loop
+    and the compiled ``phi`` (eq. 2).
+checks
+    The compiled tests that the safety layer has nothing to do, the engine's safety
+    bookkeeping between blocks, and the cell grid of close pairs.
 second_order
     The compiled second-order step (eq. 19-21, 30-32 and the braking invariant) and its block
     loop.

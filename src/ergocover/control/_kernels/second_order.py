@@ -48,6 +48,7 @@ from numba.extending import register_jitable
 from numpy.typing import NDArray
 
 from ergocover.control import avoidance
+from ergocover.control._kernels import checks
 from ergocover.control._kernels import first_order as _numba
 from ergocover.control.blocks import BlockRecord, write_record
 from ergocover.control.safety import braking, static
@@ -68,7 +69,7 @@ _HEAD_ON_TOL = _tolerances.HEAD_ON_TOL
 def _sources_hash() -> int:
     """A hash of the sources this module compiles from other modules (see ``_numba``)."""
     files = {inspect.getsourcefile(fn) for fn in _numba.PRIMITIVES}
-    files |= {inspect.getsourcefile(m) for m in (braking, _numba, _tolerances)}
+    files |= {inspect.getsourcefile(m) for m in (braking, _numba, checks, _tolerances)}
     digest = hashlib.sha256()
     for name in sorted(f for f in files if f is not None):
         digest.update(Path(name).read_bytes())
