@@ -76,11 +76,14 @@ class StepContext:
         Current obstacle centres ``(M, n)``.
     tables
         The basis tables at ``positions`` (the metric was just advanced with them).
+    world
+        The shaped obstacles and map walls as this step sees them (``None``: none).
     """
 
     positions: FloatArray
     centers: FloatArray
     tables: StepWorkspace
+    world: ShapeView | None = None
 
 
 @dataclass(frozen=True)
@@ -233,7 +236,7 @@ class PeerController:
         self.stats.steps += 1
         centers = obs.centers if ob.obstacle_centers is None else ob.obstacle_centers
         world = self._shape_view(ob)
-        proposal = self.propose(StepContext(x, centers, spec))
+        proposal = self.propose(StepContext(x, centers, spec, world))
         u = clip_to_bound(np.asarray(proposal, dtype=float), self.u_max)
         esc = self.escaping
         if esc is not None and esc.shape == (x.shape[0],) and esc.any():

@@ -6,7 +6,8 @@ right in the order of the agents' abscissae. Each agent sweeps its strip in vert
 further apart than ``2 r (1 - overlap)`` for the sensor radius ``r``, alternating up and down;
 a lane interrupted by an obstacle is split into its free runs, and the moves between runs and
 lanes follow shortest paths on an 8-connected grid of cells whose centres keep a clearance from
-every keep-out ball (so the route goes *around* obstacles). A last *mop-up* tour visits, in
+every keep-out ball and from the margins of shapes and map walls (so the route goes *around*
+obstacles and through doors, :class:`Walls`). A last *mop-up* tour visits, in
 nearest-first order, the free cells the lanes left more than ``r`` away (typically beside
 obstacles), so that every free cell reachable within ``r`` is seen. The agent then follows its
 route at full speed and, at its end, sweeps it back (ping-pong) until the run ends.
@@ -25,6 +26,7 @@ from numpy.typing import NDArray
 
 from ergocover.control.peers._base import FloatArray, PeerController, StepContext
 from ergocover.core.errors import ConfigurationError
+from ergocover.geometry.shapes import ShapeSet
 
 IntArray = NDArray[np.int_]
 
@@ -48,6 +50,37 @@ class _Grid:
         return self.index(ij[:, 0], ij[:, 1])
 
 
+@dataclass(frozen=True)
+class Walls:
+    """Shaped obstacles and map walls for the planner: where the route may go.
+
+    Parameters
+    ----------
+    shapes
+        The shapes (occupancy maps included).
+    offsets
+        Their translations when the route is planned (``None``: at rest).
+    """
+
+    shapes: ShapeSet
+    offsets: FloatArray | None = None
+
+    def clear(self, points: FloatArray, slack: float) -> NDArray[np.bool_]:
+        """Whether each point ``(P, 2)`` lies at least ``margin + slack`` outside every shape."""
+        if not points.shape[0]:
+            return np.zeros(0, dtype=bool)
+        reach = self.shapes.margins + slack
+        d, _ = self.shapes.distance_normal(points, self.offsets, within=reach)
+        return np.asarray(np.all(d >= reach[None], axis=1))
+
+    def outside(self, points: FloatArray) -> NDArray[np.bool_]:
+        """Whether each point lies outside every shape (its surface, not its margin)."""
+        if not points.shape[0]:
+            return np.zeros(0, dtype=bool)
+        d, _ = self.shapes.distance_normal(points, self.offsets, within=0.0)
+        return np.asarray(np.all(d >= 0.0, axis=1))
+
+
 def _segment_clearance(a: FloatArray, b: FloatArray, centers: FloatArray) -> FloatArray:
     """Distance from each centre to the segment ``ab``, ``(M,)``."""
     ab = b - a
@@ -58,7 +91,12 @@ def _segment_clearance(a: FloatArray, b: FloatArray, centers: FloatArray) -> Flo
 
 
 def _build_grid(
-    upper: FloatArray, cell: float, centers: FloatArray, keepout: FloatArray, clearance: float
+    upper: FloatArray,
+    cell: float,
+    centers: FloatArray,
+    keepout: FloatArray,
+    clearance: float,
+    walls: Walls | None = None,
 ) -> _Grid:
     shape = (max(2, int(np.ceil(upper[0] / cell))), max(2, int(np.ceil(upper[1] / cell))))
     h = upper / np.array(shape)
@@ -68,6 +106,8 @@ def _build_grid(
     if centers.shape[0]:
         d = np.sqrt(((centres[:, None, :] - centers[None]) ** 2).sum(axis=-1))
         free = np.all(d >= keepout[None] + clearance, axis=1)
+    if walls is not None:  # cell centres this far from a shape's margin, as from the circles
+        free[free] = walls.clear(centres[free], clearance)
     f = free.reshape(shape)
     rows: list[IntArray] = []
     cols: list[IntArray] = []
@@ -96,8 +136,16 @@ def _build_grid(
 class _Planner:
     """Shortest grid paths between cells, with line-of-sight shortcuts."""
 
-    def __init__(self, grid: _Grid, centers: FloatArray, keepout: FloatArray, slack: float):
+    def __init__(
+        self,
+        grid: _Grid,
+        centers: FloatArray,
+        keepout: FloatArray,
+        slack: float,
+        walls: Walls | None = None,
+    ):
         self.grid = grid
+        self.walls = walls
         self.centers = centers
         self.keepout = keepout
         self.slack = slack
@@ -135,9 +183,18 @@ class _Planner:
         return self.shortcut(self.grid.centres[nodes[::-1]])
 
     def clear(self, p: FloatArray, q: FloatArray) -> bool:
-        if not self.centers.shape[0]:
+        """Whether the segment ``pq`` keeps ``slack`` from every keep-out ball and shape margin
+        (shapes: sampled at a quarter of a cell)."""
+        if self.centers.shape[0] and not np.all(
+            _segment_clearance(p, q, self.centers) >= self.keepout + self.slack
+        ):
+            return False
+        if self.walls is None:
             return True
-        return bool(np.all(_segment_clearance(p, q, self.centers) >= self.keepout + self.slack))
+        step = 0.25 * float(self.grid.h.min())
+        k = max(2, int(np.ceil(float(np.linalg.norm(q - p)) / step)) + 1)
+        samples = p + np.linspace(0.0, 1.0, k)[:, None] * (q - p)
+        return bool(self.walls.clear(samples, self.slack).all())
 
     def shortcut(self, pts: FloatArray) -> FloatArray:
         out = [pts[0]]
@@ -169,6 +226,7 @@ def plan_routes(
     overlap: float = 0.1,
     cell: float | None = None,
     min_clearance: float = 0.0,
+    walls: Walls | None = None,
 ) -> list[FloatArray]:
     """The boustrophedon route of every agent (see the module docstring).
 
@@ -189,6 +247,10 @@ def plan_routes(
     min_clearance
         Extra distance of every route vertex from the keep-out balls (e.g. one step
         ``u_max dt``, so that the safety filter rarely has to act).
+    walls
+        Shaped obstacles and map walls: the grid's free cells and the shortcuts keep the same
+        clearance from their margins, so that routes go around walls and through doors
+        (``None``: circles only).
 
     Returns
     -------
@@ -200,10 +262,10 @@ def plan_routes(
     cell = spacing / 6.0 if cell is None else cell
     # cell centres this far from a keep-out ball keep the segments between neighbours outside it
     clearance = cell / np.sqrt(2.0) * 1.01 + min_clearance
-    grid = _build_grid(upper, cell, centers, keepout, clearance)
+    grid = _build_grid(upper, cell, centers, keepout, clearance, walls)
     if not grid.free.any():
         return [starts[[j]] for j in range(n_agents)]
-    planner = _Planner(grid, centers, keepout, clearance / 2.0)
+    planner = _Planner(grid, centers, keepout, clearance / 2.0, walls)
     nx, ny = grid.shape
     start_cells = planner.nearest_free(starts)
     # the cells reachable from any agent
@@ -258,6 +320,8 @@ def plan_routes(
     if centers.shape[0]:
         d = np.sqrt(((fine[:, None, :] - centers[None]) ** 2).sum(axis=-1))
         cover_free = np.all(d >= radii[None], axis=1)
+    if walls is not None:  # the floor, not the walls, is to be seen
+        cover_free[cover_free] = walls.outside(fine[cover_free])
     routes = [np.concatenate(leg) for leg in legs]
     todo = cover_free & ~_seen(fine, routes, sensor_radius, cell)
     # visit the nearest reachable free cell; only points it can see are worth the trip
@@ -371,7 +435,7 @@ class LawnmowerController(PeerController):
         o = self._offsets
         return [self._points[o[j] : o[j + 1]] for j in range(len(o) - 1)]
 
-    def _plan(self, x: FloatArray, centers: FloatArray) -> None:
+    def _plan(self, x: FloatArray, centers: FloatArray, offsets: FloatArray | None) -> None:
         obs = self.obstacles
         assert obs is not None and self.sensor_radius is not None
         routes = plan_routes(
@@ -384,6 +448,7 @@ class LawnmowerController(PeerController):
             self.overlap,
             self.cell,
             min_clearance=self.step_length,
+            walls=None if self.shapes is None else Walls(self.shapes, offsets),
         )
         self._points = np.concatenate(routes)
         self._offsets = np.concatenate([[0], np.cumsum([len(r) for r in routes])]).astype(int)
@@ -411,7 +476,7 @@ class LawnmowerController(PeerController):
         """
         x, centers = ctx.positions, ctx.centers
         if self._index is None or self._index.shape[0] != x.shape[0]:
-            self._plan(x, centers)
+            self._plan(x, centers, None if ctx.world is None else ctx.world.offsets)
         pts, off, idx, fwd = self._points, self._offsets, self._index, self._forward
         assert pts is not None and off is not None and idx is not None and fwd is not None
         step = self.step_length
