@@ -66,7 +66,20 @@ class Walls:
     offsets: FloatArray | None = None
 
     def clear(self, points: FloatArray, slack: float) -> NDArray[np.bool_]:
-        """Whether each point ``(P, 2)`` lies at least ``margin + slack`` outside every shape."""
+        """Whether each point lies at least ``margin + slack`` outside every shape.
+
+        Parameters
+        ----------
+        points
+            ``(P, 2)`` points.
+        slack
+            Distance beyond each shape's margin.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(P,)`` booleans.
+        """
         if not points.shape[0]:
             return np.zeros(0, dtype=bool)
         reach = self.shapes.margins + slack
@@ -74,7 +87,18 @@ class Walls:
         return np.asarray(np.all(d >= reach[None], axis=1))
 
     def outside(self, points: FloatArray) -> NDArray[np.bool_]:
-        """Whether each point lies outside every shape (its surface, not its margin)."""
+        """Whether each point lies outside every shape (its surface, not its margin).
+
+        Parameters
+        ----------
+        points
+            ``(P, 2)`` points.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(P,)`` booleans.
+        """
         if not points.shape[0]:
             return np.zeros(0, dtype=bool)
         d, _ = self.shapes.distance_normal(points, self.offsets, within=0.0)
