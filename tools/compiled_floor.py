@@ -79,46 +79,9 @@ def _pairs(n: int, x: Any, u: Any, dt: float, keep: float) -> int:
 
 
 @njit
-def _law(
-    n: int,
-    x: Any,
-    b: Any,
-    centers: Any,
-    outer_sq: Any,
-    table: Any,
-    agent_outer_sq: float,
-    inter: bool,
-    code: int,
-    use_avoid: bool,
-    safety: int,
-    u_max: float,
-    dt: float,
-    upper: Any,
-    keepout: Any,
-    reach_sq: Any,
-    u: Any,
-    counts: Any,
-) -> None:
+def _law(n: int, x: Any, b: Any, centers: Any, law: Any, u: Any, counts: Any) -> None:
     for _ in range(n):
-        K._avoid(  # type: ignore[no-untyped-call]
-            x,
-            b,
-            centers,
-            outer_sq,
-            table,
-            agent_outer_sq,
-            inter,
-            code,
-            use_avoid,
-            safety,
-            u_max,
-            dt,
-            upper,
-            keepout,
-            reach_sq,
-            u,
-            counts,
-        )
+        K._avoid(x, b, centers, law, law.safety, u, counts)  # type: ignore[no-untyped-call]
 
 
 def best_us(f: Callable[..., object], *args: Any, number: int = 20000) -> float:
@@ -151,41 +114,26 @@ def main() -> None:
     u = np.zeros_like(x)
     counts = np.zeros(3, dtype=np.int64)
     far = np.array([[0.05, 0.05], [0.95, 0.05], [0.05, 0.5], [0.95, 0.95]])
-    law = (
-        centers,
-        st.outer_sq,
-        st.table,
-        st.agent_outer_sq,
-        st.inter,
-        st.code,
-        st.use_avoid,
-        st.safety,
-        st.u_max,
-        st.dt,
-        st.upper,
-        st.keepout,
-        st.reach_sq,
-        u,
-        counts,
-    )
-    sums = (st.cos_t, st.sin_t, st.a, st.fd, st.lam, mu, traj, agent_time, st.dt, st.tmp, st.g)
+    law = (centers, st.law, u, counts)
+    sp = st.spec
+    sums = (sp.cos_t, sp.sin_t, sp.a, sp.fd, sp.lam, mu, traj, agent_time, st.law.dt, sp.tmp, sp.g)
     print(f"paper-fig3 ({x.shape[0]} agents, {m} x {m} modes), compiled, us per call (best of 5)")
     rows: dict[str, tuple[Any, ...]] = {
-        "cosine tables": (_tables, x, st.omega1, st.cos_t, st.sin_t),
-        "harmonic sums and B_j": (_sums, *sums, st.b, st.work),
+        "cosine tables": (_tables, x, sp.omega1, sp.cos_t, sp.sin_t),
+        "harmonic sums and B_j": (_sums, *sums, sp.b, sp.work),
         "phi": (_phi, traj, agent_time, mu, lam_flat),
         "guard (margin test)": (
             _margin,
             x,
             centers,
             np.ascontiguousarray(obs.radii),
-            st.keepout,
-            st.upper,
+            st.law.keepout,
+            st.law.upper,
             np.zeros_like(x),
         ),
-        "pair tests": (_pairs, x, u + 1.0, st.dt, 0.02),
-        "the rest of the law": (_law, x, st.b.copy(), *law),
-        "  with nothing near": (_law, far, st.b.copy(), *law),
+        "pair tests": (_pairs, x, u + 1.0, st.law.dt, 0.02),
+        "the rest of the law": (_law, x, sp.b.copy(), *law),
+        "  with nothing near": (_law, far, sp.b.copy(), *law),
     }
     for name, (f, *args) in rows.items():
         print(f"  {name:24s} {best_us(cast(Callable[..., object], f), *args):7.2f}")

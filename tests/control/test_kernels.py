@@ -126,13 +126,14 @@ def test_compiled_harmonic_sums_of_every_small_team(agents: int) -> None:
         table=np.zeros((5, 1)),
         agent_outer=0.0,
     )
-    _numba.tables(x, ker.omega1, ker.cos_t, ker.sin_t)
+    sp = ker.spec
+    _numba.tables(x, sp.omega1, sp.cos_t, sp.sin_t)
     got = traj.copy()
     # B_j is a view into a larger array: a write before or after it shows in the guard rows
     frame = np.full((agents + 2, 2), 12345.0)
     b = frame[1 : agents + 1]
-    head = (ker.cos_t, ker.sin_t, ker.a, ker.fd, ker.lam, mu, got, 0.7, 1e-3)
-    _numba.spectral2(*head, ker.tmp, ker.g, b, ker.work)
+    head = (sp.cos_t, sp.sin_t, sp.a, sp.fd, sp.lam, mu, got, 0.7, 1e-3)
+    _numba.spectral2(*head, sp.tmp, sp.g, b, sp.work)
     assert np.all(frame[0] == 12345.0) and np.all(frame[-1] == 12345.0)
     ws = StepWorkspace(basis, agents)
     ws.tables(x)

@@ -14,6 +14,13 @@ first_order, second_order
 _first_order_team, _second_order_team
     Each controller's pair keeping (a base class of it): measured pairs too close, and the
     pair filter after the obstacle filters.
+_first_order_compiled, _second_order_compiled
+    Each controller's compiled steps and blocks (a base class of it): the kernel's state for
+    the team, one compiled step, the compiled engine loop.
+_first_order_filters, _second_order_shapes
+    The obstacle side beyond the static circles (a base class of each controller): steering
+    out of margins, the shape and moving-obstacle filters and the escape (first order); the
+    braking invariant among shapes, parked agents and moving obstacles (second order).
 avoidance
     Blending the ergodic direction with the obstacles' fields, pairs of nearby agents.
 speed_scaling

@@ -19,6 +19,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ergocover.control._arguments import obstacle_set, target_coefficients
+from ergocover.control._first_order_compiled import CompiledSteps, _import_numba_kernel
+from ergocover.control._first_order_filters import FilterSteps
 from ergocover.control._first_order_team import TeamSteps
 from ergocover.control.avoidance import (
     AvoidanceOptions,
@@ -28,7 +30,6 @@ from ergocover.control.avoidance import (
     unit_direction,
 )
 from ergocover.control.avoidance import ergodic_direction as ergodic_direction
-from ergocover.control.blocks import BlockRecord
 from ergocover.control.contract import (
     ControllerStats,
     Observation,
@@ -40,17 +41,13 @@ from ergocover.control.contract import (
     reported_step,
 )
 from ergocover.control.dynamics import step_length
-from ergocover.control.safety.guard import ON_UNSAFE, GuardResult, check_state
+from ergocover.control.safety.guard import ON_UNSAFE, check_state
 from ergocover.control.safety.shapes import (
-    ShapeGuard,
     check_shapes,
-    escape_tangent,
-    shape_filter,
 )
 from ergocover.control.safety.static import (
     clip_to_bound,
     filter_velocities,
-    outside_walls,
     reach_squared,
     reflect_walls,
 )
@@ -212,7 +209,7 @@ class _Clearance:
 
 
 @dataclass
-class FirstOrderController(TeamSteps):
+class FirstOrderController(TeamSteps, CompiledSteps, FilterSteps):
     """The first-order law with obstacle avoidance (eq. 16-18, 24-25, 29).
 
     Parameters
@@ -567,148 +564,6 @@ class FirstOrderController(TeamSteps):
             u = u_team
         return u
 
-    def _steer_out_shapes(self, x: FloatArray, u: FloatArray, guard: ShapeGuard) -> FloatArray:
-        """Agents in a shape's margin (or recovered) leave along its outward normal."""
-        out = u.copy()
-        speed = self.u_max * (1.0 - 1e-12)
-        out[guard.steer] = speed * guard.directions[guard.steer]
-        out[guard.steer] = reflect_walls(
-            x[guard.steer], out[guard.steer], self.dt, self.basis.domain
-        )
-        self.stats.margin_exits += int(guard.in_margin.sum())
-        self.stats.recoveries += int(guard.recovered.sum())
-        return out
-
-    def _shape_filter(
-        self,
-        x: FloatArray,
-        u: FloatArray,
-        centers: FloatArray,
-        keepout: FloatArray,
-        c_next: FloatArray | None,
-        world: _ShapeStep,
-    ) -> FloatArray:
-        """:func:`~ergocover.control.safety.shapes.shape_filter` with this step's obstacles."""
-        cached = world._cache
-        d0 = cached[1] if cached is not None and cached[0] is x else None
-        res = shape_filter(
-            x,
-            u,
-            self.dt,
-            self.basis.domain.upper,
-            world.shapes,
-            world.offsets,
-            world.next_offsets,
-            centers,
-            keepout,
-            c_next,
-            self.u_max * (1.0 - 1e-12),
-            d0,
-        )
-        if res.acted.any():
-            self.stats.filter_acted += int(res.acted.sum())
-            self.stats.filter_held += int(res.held.sum())
-            self.stats.cornered += int(res.cornered.sum())
-        return res.velocities
-
-    def _steer_out(self, x: FloatArray, u: FloatArray, guard: GuardResult) -> FloatArray:
-        """Agents in a margin (or recovered) leave along the outward normal at full speed.
-
-        At a wall the components that would leave the box are dropped, not reflected: a
-        reflected way out points back into the obstacle (an agent between a keep-out ball and
-        the wall below it would step into the margin), while what remains of the normal still
-        has a non-negative dot product with it, so the step does not go deeper.
-        """
-        out = u.copy()
-        speed = self.u_max * (1.0 - 1e-12)
-        inside = guard.steer & ~guard.outside  # the way back into the domain is not clipped
-        out[guard.steer] = speed * guard.directions[guard.steer]
-        stay = out[inside]
-        leaving = outside_walls(x[inside] + stay * self.dt, self.basis.domain.upper)
-        out[inside] = np.where(leaving, 0.0, stay)
-        self.stats.margin_exits += int(guard.in_margin.sum())
-        self.stats.recoveries += int(guard.recovered.sum())
-        return out
-
-    def _with_parked(self, parked: FloatArray) -> ObstacleSet:
-        """The obstacles plus the parked agents as balls, cached until the parked set changes."""
-        key = parked.tobytes()
-        cached = self._parked_cache
-        if cached is not None and cached[0] == key:
-            return cached[1]
-        opts = self.avoidance
-        assert opts is not None and self.obstacles is not None
-        obs = self.obstacles.with_balls(
-            parked, opts.agent_radius, opts.agent_margin, opts.agent_band
-        )
-        self._parked_cache = (key, obs)
-        return obs
-
-    def _escape(
-        self,
-        x: FloatArray,
-        u: FloatArray,
-        esc: NDArray[np.bool_],
-        centers: FloatArray,
-        c_next: FloatArray,
-        geo: _Geometry,
-        world: _ShapeStep | None = None,
-    ) -> FloatArray:
-        """Replace the controls of escaping agents by boundary following, made safe.
-
-        The tangent is that of the nearest keep-out surface, circle or shape; the shape filter
-        then picks the admissible direction nearest to it at concave corners.
-        """
-        from ergocover.control.safety.moving import filter_step_moving
-
-        idx = np.flatnonzero(esc)
-        xs = x[idx]
-        speed = self.u_max * (1.0 - 1e-12)
-        shapes = None if world is None else world.shapes
-        offsets = None if world is None else world.offsets
-        prop = escape_tangent(xs, centers, geo.keepout, shapes, offsets, speed)
-        res = filter_step_moving(
-            xs, prop, self.dt, self.basis.domain, centers, c_next, geo.keepout, self.u_max
-        )
-        v = res.velocities
-        if world is not None:
-            v = self._shape_filter(
-                xs, v, centers, geo.keepout, None if c_next is centers else c_next, world
-            )
-        out = u.copy()
-        out[idx] = v
-        self.stats.escapes += int(idx.size)
-        return out
-
-    def _step_moving(
-        self,
-        x: FloatArray,
-        centers: FloatArray,
-        centers_next: FloatArray,
-        geo: _Geometry,
-        world: _ShapeStep | None = None,
-    ) -> FloatArray:
-        """The law without the static filter, then the moving-obstacle (and shape) filter."""
-        from ergocover.control.safety.moving import filter_step_moving
-
-        if self.kernel == "numba" and world is None:
-            u = self._step_numba(x, centers, geo, filtered=False)
-            v = np.empty_like(u)
-            upper = self.basis.domain.upper
-            kernel = _import_numba_kernel()
-            if kernel.moving_is_clear(x, u, self.dt, upper, centers_next, geo.keepout, v):
-                return v  # what the filter returns when every step is clear
-        else:
-            u = self._step_numpy(x, centers, geo, static_filter=False, world=world)
-        res = filter_step_moving(
-            x, u, self.dt, self.basis.domain, centers, centers_next, geo.keepout, self.u_max
-        )
-        self.stats.filter_acted += int(res.acted.sum())
-        self.stats.cornered += int(res.cornered.sum())
-        if world is None:
-            return res.velocities
-        return self._shape_filter(x, res.velocities, centers, geo.keepout, centers_next, world)
-
     # ------------------------------------------------------------------ contract: state
     def state(self) -> State:
         """The metric, the counters and the escape mode (see the contract).
@@ -963,125 +818,6 @@ class FirstOrderController(TeamSteps):
             return res.velocities
         return self._shape_filter(x, res.velocities, centers, geo.keepout, None, world)
 
-    @property
-    def runs_blocks(self) -> bool:
-        """Whether :meth:`run_block` can take steps: the compiled kernel, circles only."""
-        return self.blocks and self.kernel == "numba" and self.shapes is None
-
-    def run_block(self, x: FloatArray, steps: int, rec: BlockRecord) -> tuple[int, int]:
-        """Take up to ``steps`` steps inside compiled code, recording them (engines only).
-
-        The engine's fast path for first-order agents among static circles with every agent
-        active: whole blocks of steps, with their records and safety bookkeeping, run in one
-        compiled call
-        (:func:`~ergocover.control._kernels.first_order._block`), so Python is entered once
-        per block. Each step is exactly the step :meth:`step` would take, because the block
-        stops *before* any step where the per-step path would do more than the compiled
-        kernel, the compiled guard steering agents out of a keep-out margin, and the compiled
-        pair filter: a measured agent inside an obstacle or outside the box, a measured pair
-        closer than the keep-out, a non-finite position, or an agent in escape mode. The
-        engine then takes that step with :meth:`step`.
-
-        Parameters
-        ----------
-        x
-            Positions ``(N, n)`` of every agent, C-contiguous; advanced in place.
-        steps
-            Most steps to take.
-        rec
-            The engine's record buffers and counters (see
-            :meth:`~ergocover.control._kernels.first_order.NumbaStep.run_block`).
-
-        Returns
-        -------
-        tuple of int
-            Steps taken (0: take the next one with :meth:`step`) and the next record index.
-        """
-        esc = self.escaping
-        if not self.runs_blocks or (esc is not None and esc.any()):
-            return 0, int(rec.k)
-        self._team.check(x.shape[0])
-        obs = self.obstacles
-        assert obs is not None
-        geo = self._geometry(obs)
-        stepper = self._stepper(x.shape[0], geo)
-        kernel = _import_numba_kernel()
-        fn = self._phi_numba
-        if fn is None:
-            fn = self._phi_numba = kernel.CompiledPhi(self.basis.lambdas)
-        opts = self.avoidance
-        pair_keep = 0.0
-        if opts is not None and opts.safety_filter and opts.inter_agent and x.shape[0] > 1:
-            pair_keep = opts.agent_keepout
-        total = np.zeros(3, dtype=np.int64)
-        pairs = np.zeros(3, dtype=np.int64)
-        exits = np.zeros(1, dtype=np.int64)
-        done, k = stepper.run_block(  # type: ignore[attr-defined]
-            x,
-            steps,
-            obs.centers,
-            self.metric,
-            fn,
-            opts is not None,
-            obs.radii,
-            exits,
-            pair_keep,
-            total,
-            pairs,
-            rec,
-        )
-        st = self.stats
-        st.steps += done
-        st.margin_exits += int(exits[0])
-        if total.any():
-            st.filter_acted += int(total[0])
-            st.filter_held += int(total[1])
-            st.fallback += int(total[2])
-        if pairs.any():
-            st.pair_acted += int(pairs[0])
-            st.pair_held += int(pairs[1])
-            st.pair_conflicts += int(pairs[2])
-        return done, k
-
-    def _stepper(self, n_agents: int, geo: _Geometry) -> object:
-        """The compiled step for ``n_agents`` agents (built once per team size)."""
-        stepper = self._compiled
-        if stepper is None or getattr(stepper, "n_agents", None) != n_agents:
-            stepper = _import_numba_kernel().NumbaStep(
-                self.basis,
-                n_agents,
-                dt=self.dt,
-                u_max=self.u_max,
-                avoidance=self.avoidance,
-                keepout=geo.keepout,
-                outer_sq=geo.outer_sq,
-                reach_sq=geo.reach_sq,
-                table=geo.table,
-                agent_outer=geo.agent_outer,
-            )
-            self._compiled = stepper
-        return stepper
-
-    def _step_numba(
-        self, x: FloatArray, centers: FloatArray, geo: _Geometry, filtered: bool = True
-    ) -> FloatArray:
-        n_agents = x.shape[0]
-        stepper = self._stepper(n_agents, geo)
-        # the kernel adds to the trajectory sums in place and returns its counts; the
-        # controller keeps its own metric and counters
-        metric = self.metric
-        metric.tick(n_agents, self.dt)
-        u, counts = stepper.step(  # type: ignore[attr-defined]
-            x, centers, metric.trajectory_sum, metric.mu, metric.agent_time, filtered
-        )
-        st = self.stats
-        st.steps += 1
-        if counts.any():
-            st.filter_acted += int(counts[0])
-            st.filter_held += int(counts[1])
-            st.fallback += int(counts[2])
-        return np.asarray(u)
-
 
 PairLists = tuple[NDArray[np.intp], FloatArray, FloatArray, FloatArray]
 
@@ -1158,13 +894,6 @@ class _ShapeStep:
         t = head_on_tangent(nrm)
         t = np.where((dot_last(t, p) > 0)[:, None], -t, t)  # p^T t <= 0: eq. 26
         return np.asarray(np.where((gap_s < gap_c)[:, None], t, circle_fallback))
-
-
-def _import_numba_kernel() -> Any:
-    """:mod:`ergocover.control._kernels.first_order`, imported on first use."""
-    from ergocover.control import _kernels
-
-    return _kernels.load("first_order")
 
 
 def obstacle_static(centers: FloatArray, geo: _Geometry) -> bool:

@@ -22,7 +22,6 @@ invariant that makes every recorded position safe and inside the domain.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -30,9 +29,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ergocover.control._arguments import obstacle_set, target_coefficients
+from ergocover.control._second_order_compiled import CompiledSteps, _import_kernel
+from ergocover.control._second_order_shapes import ShapeBraking
 from ergocover.control._second_order_team import TeamSteps
 from ergocover.control.avoidance import ergodic_direction
-from ergocover.control.blocks import BlockRecord
 from ergocover.control.contract import (
     ControllerStats,
     Observation,
@@ -48,22 +48,18 @@ from ergocover.control.safety.braking import (
     brake_velocity,
     braking_distance,
     braking_filter,
-    braking_path_clear,
     segment_safe,
-    stopping_time,
 )
 from ergocover.control.safety.guard import ON_UNSAFE, check_state, describe_agents
-from ergocover.control.safety.shapes import braking_clear, check_shapes
+from ergocover.control.safety.shapes import check_shapes
 from ergocover.control.safety.static import clip_to_bound
 from ergocover.control.speed_scaling import SpeedScaling, compute_s_star, scaled_field
-from ergocover.core._tolerances import MEASURED_BRAKE_SLACK, PAIR_INFLATE
+from ergocover.core._tolerances import MEASURED_BRAKE_SLACK
 from ergocover.core.basis import FourierBasis
 from ergocover.core.errors import (
     ConfigurationError,
     NonFiniteStateError,
     UnsafeStateError,
-    UnsafeStateWarning,
-    user_stacklevel,
 )
 from ergocover.core.metric import ErgodicMetric
 from ergocover.geometry.obstacles import ObstacleSet
@@ -150,12 +146,6 @@ def ergodic_force(
 
 
 #: What an agent is whose full braking path is not clear (the recover warning).
-_NOT_SAVED = (
-    "not kept clear of a static obstacle, a shape or the domain's walls by full braking (too "
-    "fast to stop, or already past one)"
-)
-
-
 @dataclass
 class _World:
     """What one step of :class:`SecondOrderController` sees (see ``_world``)."""
@@ -175,7 +165,7 @@ class _World:
 
 
 @dataclass
-class SecondOrderController(TeamSteps):
+class SecondOrderController(TeamSteps, CompiledSteps, ShapeBraking):
     """Bounded-force ergodic coverage with obstacle avoidance, online step API.
 
     Parameters
@@ -373,17 +363,6 @@ class SecondOrderController(TeamSteps):
             return float(fn(metric.trajectory_sum, metric.agent_time, metric.mu))
         return metric.phi()
 
-    def _compiled_phi(self) -> Any:
-        """The compiled phi with its buffers
-        (:class:`~ergocover.control._kernels.first_order.CompiledPhi`),
-        built once: the property and the blocks record the same bits."""
-        fn = self._phi_numba
-        if fn is None:
-            from ergocover.control import _kernels
-
-            fn = self._phi_numba = _kernels.load("first_order").CompiledPhi(self.basis.lambdas)
-        return fn
-
     def reset(self) -> None:
         """Forget the trajectory, the frozen orientations and the counters."""
         self.metric.reset()
@@ -543,253 +522,6 @@ class SecondOrderController(TeamSteps):
         self._tracked = None if tracked is None else np.array(tracked, dtype=np.int_)
         self._team.load(state)
 
-    def _check_braking(
-        self,
-        x: FloatArray,
-        v: FloatArray,
-        centers: FloatArray,
-        radii: FloatArray,
-        ovel: FloatArray | None,
-        skip: NDArray[np.bool_],
-        shapes: ShapeSet | None = None,
-        shape_offsets: FloatArray | None = None,
-        shape_velocities: FloatArray | None = None,
-    ) -> None:
-        """Raise for measured agents whose full braking runs into a static obstacle, a static
-        shape (or map) or a wall.
-
-        Such a state breaks the braking invariant
-        (:func:`~ergocover.control.safety.braking.braking_path_clear`): the filter can no
-        longer prove any control safe. With ``on_unsafe="recover"`` the filter does its best
-        (a clear turn, else braking) and the agents are counted in ``stats.recoveries``.
-        Obstacles that move (a speed or a speed bound above 0) are left to the filter's grown
-        balls and its escape fan: where one will be is not known. ``skip``: agents already
-        braked for their speed.
-        """
-        index = np.arange(centers.shape[0])  # the obstacles' own numbers, for the message
-        if ovel is not None and centers.shape[0]:
-            static = self._obstacle_speeds(ovel)[: centers.shape[0]] == 0.0
-            centers, radii, index = centers[static], radii[static], index[static]
-        domain = self.basis.domain
-        clear = braking_path_clear(x, v, self.f_max, self.dt, domain, centers, radii) | skip
-        into_shape = np.zeros(x.shape[0], dtype=bool)
-        static_shapes = shape_velocities is None or not np.any(shape_velocities)
-        if shapes is not None and len(shapes) and static_shapes:
-            # the same path against the shapes' surfaces: the shapes' contact test takes
-            # levels above the surface, so the path must keep d >= slack (their margins are
-            # far larger, so a state the filter made always does)
-            speed = np.sqrt(np.einsum("ni,ni->n", v, v))
-            path = v / np.where(speed > 0, speed, 1.0)[:, None]
-            path = path * braking_distance(speed, self.f_max, self.dt)[:, None]
-            slack = MEASURED_BRAKE_SLACK * float(np.max(domain.upper))
-            levels = np.full((x.shape[0], len(shapes)), slack)
-            reach = shapes.first_contact(x, path, shape_offsets, levels=levels)
-            into_shape = ~skip & (reach < 1.0)
-            clear &= ~into_shape
-        if clear.all():
-            return
-        if self.on_unsafe == "recover":
-            self.stats.recoveries += int((~clear).sum())
-            # said, not hidden: the filter turns (the escape fan) or brakes them, but no
-            # control is proven to keep such an agent out
-            warnings.warn(
-                f"unsafe measured state: {describe_agents(~clear, _NOT_SAVED)}; on_unsafe="
-                "'recover' turns or brakes them as best it can (stats.recoveries), but no "
-                "control is proven to keep them out; check the measurements",
-                UnsafeStateWarning,
-                stacklevel=user_stacklevel(),
-            )
-            return
-        lost = np.flatnonzero(~clear)
-        where = []
-        for j in lost[:4]:  # the error path only: name what each agent runs into
-            xj, vj = x[j : j + 1], v[j : j + 1]
-            # the wall ahead (along the velocity), for the boundary case
-            ahead = np.where(vj[0] > 0, domain.upper - xj[0], np.where(vj[0] < 0, xj[0], np.inf))
-            what, gap = "the domain's boundary", float(ahead.min())
-            if into_shape[j] and shapes is not None:
-                gap = float(shapes.distance_normal(xj, shape_offsets)[0].min())
-                what = f"a shape or the map's walls (the nearest surface is {gap:.4g} away)"
-            elif braking_path_clear(xj, vj, self.f_max, self.dt, domain, centers[:0], radii[:0])[0]:
-                hit = [
-                    m
-                    for m in range(centers.shape[0])
-                    if not braking_path_clear(
-                        xj, vj, self.f_max, self.dt, domain, centers[m : m + 1], radii[m : m + 1]
-                    )[0]
-                ]
-                what = ("obstacles " if len(hit) > 1 else "obstacle ") + ", ".join(
-                    str(index[m]) for m in hit
-                )
-                gap = float(min(np.linalg.norm(xj[0] - centers[m]) - radii[m] for m in hit))
-            speed = float(np.linalg.norm(v[j]))
-            stop = float(braking_distance(speed, self.f_max, self.dt))
-            away = "" if into_shape[j] else f", {gap:.4g} away"
-            where.append(
-                f"agent {j} (speed {speed:.4g}, stopping distance {stop:.4g}) into {what}{away}"
-            )
-        more = f" and {lost.size - 4} more" if lost.size > 4 else ""
-        raise UnsafeStateError(
-            "unsafe measured state: braking at f_max = "
-            f"{self.f_max:g} from here would carry "
-            + "; ".join(where)
-            + more
-            + ". The braking invariant does not hold, so no control can be proven safe; check "
-            "the measurements, or use on_unsafe='recover' to let the filter try"
-        )
-
-    def _with_parked(self, parked: FloatArray) -> tuple[ObstacleSet, SpeedScaling]:
-        """Obstacles and speed scaling with the parked agents as balls (cached)."""
-        key = parked.tobytes()
-        cached = self._parked_cache
-        if cached is not None and cached[0] == key:
-            return cached[1], cached[2]
-        assert self.obstacles is not None
-        half = 0.5 * self.agent_keepout
-        obs = self.obstacles.with_balls(parked, half, half, self.agent_band)
-        s_star = compute_s_star(obs.keepout, obs.influence, self.f_max, self.epsilon)
-        scaling = SpeedScaling(s_star, self.epsilon, float(self.scaling.v_max))
-        self._parked_cache = (key, obs, scaling)
-        return obs, scaling
-
-    def _shape_braking(
-        self,
-        x: FloatArray,
-        v: FloatArray,
-        u: FloatArray,
-        u_law: FloatArray,
-        shapes: ShapeSet,
-        offsets: FloatArray | None,
-        shape_velocities: FloatArray | None,
-        centers: FloatArray,
-        keepout: FloatArray,
-        obstacle_velocities: FloatArray | None,
-    ) -> FloatArray:
-        """Keep the braking invariant for the shapes too: the circle filter's choice if its
-        braking segment clears every shape, else a half-way blend with braking, else braking
-        (which continues a segment that was clear, so it stays clear among static shapes).
-        Among moving shapes an agent for which none is clear tries a fan of full-force
-        directions (clear of the circles too) and is counted cornered if none is."""
-        dt, f_max = self.dt, self.f_max
-        start = x + v * dt
-        shape_speed = None
-        if shape_velocities is not None:
-            shape_speed = np.linalg.norm(shape_velocities, axis=1)
-
-        def clear(vel: FloatArray) -> NDArray[np.bool_]:
-            return self._shapes_clear(start, vel, shapes, offsets, shape_velocities)
-
-        v_next = v + u * dt
-        ok = clear(v_next)
-        if ok.all():
-            return u
-        v_brake = brake_velocity(v, f_max, dt)
-        v_mid = 0.5 * (v + u_law * dt + v_brake)
-        mid_ok = clear(v_mid)
-        chosen = np.where(ok[:, None], v_next, np.where(mid_ok[:, None], v_mid, v_brake))
-        self.stats.filter_acted += int((~ok).sum())
-        if shape_speed is not None:
-            lost = ~(ok | mid_ok | clear(v_brake))
-            if lost.any():
-                assert shape_velocities is not None
-                chosen[lost], cornered = self._shape_fan(
-                    lost,
-                    x,
-                    v,
-                    v_next,
-                    shapes,
-                    offsets,
-                    shape_velocities,
-                    centers,
-                    keepout,
-                    obstacle_velocities,
-                )
-                self.stats.cornered += int(cornered.sum())
-        return clip_to_bound((chosen - v) / dt, f_max)
-
-    def _shapes_clear(
-        self,
-        start: FloatArray,
-        vel: FloatArray,
-        shapes: ShapeSet,
-        offsets: FloatArray | None,
-        shape_velocities: FloatArray | None,
-    ) -> NDArray[np.bool_]:
-        """Whether the braking segments from ``(start, vel)`` clear every shape's margin.
-
-        Parameters
-        ----------
-        start, vel
-            Next positions and velocities ``(K, n)``.
-        shapes, offsets, shape_velocities
-            The shapes, their translations and velocities (``None``: static).
-
-        Returns
-        -------
-        numpy.ndarray
-            ``(K,)`` bool; among moving shapes each shape may come closer by its speed times
-            the time until the agent is at rest.
-        """
-        speed = np.sqrt(np.einsum("ni,ni->n", vel, vel))
-        dist = braking_distance(speed, self.f_max, self.dt)
-        grow = None
-        if shape_velocities is not None:
-            # a moving shape may come this much closer until the agent is at rest
-            horizon = stopping_time(speed, self.f_max, self.dt) + 2.0 * self.dt
-            grow = np.linalg.norm(shape_velocities, axis=1)[None] * horizon[:, None]
-        return braking_clear(start, vel, dist, shapes, offsets, grow)
-
-    def _shape_fan(
-        self,
-        lost: NDArray[np.bool_],
-        x: FloatArray,
-        v: FloatArray,
-        v_prop: FloatArray,
-        shapes: ShapeSet,
-        offsets: FloatArray | None,
-        shape_velocities: FloatArray,
-        centers: FloatArray,
-        keepout: FloatArray,
-        obstacle_velocities: FloatArray | None,
-    ) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """Full-force escape from a moving shape that no braking segment clears.
-
-        The next position is fixed by the current velocity; a fan direction is admissible if
-        the position after it keeps the margin from every shape where the shape will be then
-        (two steps on) and gains on it (the relative velocity does not point inwards), and its
-        braking segment clears the circles. The admissible direction nearest the proposal is
-        taken; without one the agent brakes and is counted cornered.
-        """
-        from ergocover.control.safety.moving import escape_directions
-
-        dt, f_max = self.dt, self.f_max
-        v_max = float(self.scaling.v_max)
-        idx = np.flatnonzero(lost)
-        n = x.shape[1]
-        fan = escape_directions(n) * (f_max * dt * (1.0 - 1e-12))
-        cands = v[idx][:, None, :] + fan[None]
-        sp = np.linalg.norm(cands, axis=-1, keepdims=True)
-        cands = np.where(sp > v_max, cands * (v_max / np.maximum(sp, 1e-300)), cands)
-        b, k = cands.shape[:2]
-        flat = cands.reshape(-1, n)
-        rows = np.repeat(idx, k)
-        start = (x + v * dt)[rows]
-        base = np.zeros_like(shape_velocities) if offsets is None else offsets
-        later = base + 2.0 * dt * shape_velocities
-        d, nrm = shapes.distance_normal(start + flat * dt, later)
-        gain = np.einsum("psi,psi->ps", flat[:, None, :] - shape_velocities[None], nrm)
-        near = d < shapes.margins[None] + shapes.bands[None]
-        ok = np.all((d >= shapes.margins[None]) & (~near | (gain >= 0.0)), axis=1)
-        speeds = None if obstacle_velocities is None else self._obstacle_speeds(obstacle_velocities)
-        ok &= segment_safe(start, flat, f_max, dt, self.basis.domain, centers, keepout, speeds)
-        ok = ok.reshape(b, k)
-        score = np.where(ok, np.einsum("bki,bi->bk", cands, v_prop[idx]), -np.inf)
-        best = np.argmax(score, axis=1)
-        none = np.asarray(~ok.any(axis=1), dtype=bool)
-        chosen = cands[np.arange(b), best]
-        chosen = np.where(none[:, None], brake_velocity(v[idx], f_max, dt), chosen)
-        return np.asarray(chosen, dtype=float), none
-
     def summary_figures(self) -> dict[str, Any]:
         """The second-order figures of a run's summary.
 
@@ -913,216 +645,6 @@ class SecondOrderController(TeamSteps):
                 chosen = np.where(exits_clear(bad, v_mid)[:, None], v_mid, v_brake)
                 u[bad] = clip_to_bound((chosen - v[bad]) / dt, bound)
         return u
-
-    def _step_compiled(
-        self,
-        x: FloatArray,
-        v: FloatArray,
-        centers: FloatArray,
-        obs: ObstacleSet,
-        ovel: FloatArray | None,
-    ) -> tuple[FloatArray, NDArray[np.bool_] | None] | None:
-        """The law, the tracking and the braking filter in one compiled call.
-
-        Returns ``None`` (nothing changed) when the kernel declines the state; then the numpy
-        step runs. Among moving obstacles an agent that neither the proposal, the blend nor
-        braking keeps clear takes the numpy filter (its escape fan) on the compiled law.
-
-        Returns
-        -------
-        tuple or None
-            The controls before the pair filter and the agents the filter found cornered.
-        """
-        kernel = _import_kernel()
-        n_agents = x.shape[0]
-        buf, use_avoid, p_state, tracked = self._kernel_state(x, obs)
-        moving = ovel is not None and self.avoidance
-        geometry = self._kernel_geometry(centers, obs, ovel if moving else None)
-        metric = self.metric
-        v_cap = float(self.scaling.v_max)
-        status, u_law, u = kernel.step(
-            buf,
-            x,
-            v,
-            metric.trajectory_sum,
-            metric.mu,
-            metric.agent_time + n_agents * self.dt,
-            (self.dt, self.f_max, self.damping, self.gain, v_cap, self.scaling.epsilon),
-            (*geometry, moving, use_avoid),
-            p_state,
-            tracked,
-            self.stats.max_request,
-        )
-        self.kernel_paths[status] += 1
-        if status == 1:
-            return None
-        metric.tick(n_agents, self.dt)
-        st = self.stats
-        st.steps += 1
-        c = buf.counts
-        st.fallback += int(c[0])
-        st.tracking += int(c[1])
-        st.force_cuts += int(c[2])
-        st.max_request = float(buf.request[0])
-        if status == 0:
-            st.filter_acted += int(c[3])
-            st.speed_caps += int(c[4])
-            return u, None
-        keep = obs.keepout if self.avoidance else obs.keepout[:0]
-        res = braking_filter(
-            x,
-            v,
-            u_law,
-            self.f_max,
-            v_cap,
-            self.dt,
-            self.basis.domain,
-            centers if self.avoidance else centers[:0],
-            keep,
-            geometry[5],
-        )
-        st.cornered += int(res.cornered.sum())
-        st.filter_acted += int(res.acted.sum())
-        st.speed_caps += int(res.capped.sum())
-        return clip_to_bound(res.controls, self.f_max), res.cornered
-
-    def _kernel_state(
-        self, x: FloatArray, obs: ObstacleSet
-    ) -> tuple[Any, bool, FloatArray, NDArray[np.int_]]:
-        """The compiled step's buffers for this team size, whether the law avoids circles, and
-        the frozen orientations and tracked obstacles it updates in place."""
-        n_agents = x.shape[0]
-        buf = self._compiled
-        if buf is None or buf.n_agents != n_agents:
-            buf = self._compiled = _import_kernel().SecondOrderBuffers(self.basis, n_agents)
-        use_avoid = bool(self.avoidance and len(obs))
-        if use_avoid and (self._p is None or self._p.shape != x.shape):
-            self._p = np.zeros_like(x)
-            self._tracked = np.full(n_agents, -1)
-        p_state, tracked = (self._p, self._tracked) if use_avoid else (buf.no_p, buf.no_tracked)
-        assert p_state is not None and tracked is not None
-        return buf, use_avoid, p_state, tracked
-
-    def _obstacle_speeds(self, velocities: FloatArray) -> FloatArray:
-        """Speeds ``(M,)`` the braking filter assumes: the current ones, or the bounds if larger.
-
-        Rows past the obstacles (failed agents appended as balls) have no bound but their own
-        speed (zero).
-        """
-        speeds = np.linalg.norm(velocities, axis=1)
-        bounds = self.obstacle_max_speeds
-        if bounds is None:
-            return np.asarray(speeds)
-        m = min(len(bounds), speeds.shape[0])
-        out = speeds.copy()
-        out[:m] = np.maximum(speeds[:m], bounds[:m])
-        return np.asarray(out)
-
-    def _kernel_geometry(
-        self, centers: FloatArray, obs: ObstacleSet, ovel: FloatArray | None
-    ) -> tuple[Any, ...]:
-        """The circles as the compiled step takes them (C-contiguous float arrays).
-
-        Cached for the static circles (the same ``centers`` object and no velocities), which
-        is every step of a run without moving obstacles.
-        """
-        cached = self._geometry_cache
-        if ovel is None and cached is not None and cached[0] is centers and cached[1] is obs:
-            return cached[2]
-
-        def flat(a: Any) -> FloatArray:
-            return np.ascontiguousarray(a, dtype=np.float64)
-
-        speeds = np.zeros(len(obs)) if ovel is None else self._obstacle_speeds(ovel)
-        out = (
-            flat(centers),
-            flat(obs.keepout),
-            flat(obs.influence),
-            flat(self.scaling.s_star),
-            flat(np.zeros_like(centers) if ovel is None else ovel),
-            flat(speeds),
-        )
-        if ovel is None:
-            self._geometry_cache = (centers, obs, out)
-        return out
-
-    @property
-    def runs_blocks(self) -> bool:
-        """Whether :meth:`run_block` can take steps: the compiled kernel, circles only."""
-        return self.blocks and self.kernel == "numba" and self.shapes is None
-
-    def run_block(self, x: FloatArray, steps: int, rec: BlockRecord) -> tuple[int, int]:
-        """Take up to ``steps`` steps among circles inside compiled code (engines only).
-
-        The engine's fast path with every agent active: whole blocks of steps, with their
-        records, run in one compiled call
-        (:func:`~ergocover.control._kernels.second_order.run_block`), so Python is entered once
-        per block. Each step is exactly the step :meth:`step` would take: the block stops
-        *before* any step where the per-step path would do more than the compiled step (an
-        agent in a keep-out margin, inside, outside the box or above the speed cap, a pair
-        within the pair filter's reach, a non-finite state; among moving obstacles also a step
-        that needs the numpy escape fan, undone). The engine takes that step with :meth:`step`.
-
-        Parameters
-        ----------
-        x
-            Positions ``(N, n)`` of every agent, C-contiguous; advanced in place.
-        steps
-            Most steps to take.
-        rec
-            The engine's record buffers and counters, with the velocities ``rec.v``
-            (C-contiguous, advanced in place) and, among moving obstacles, their centres and
-            velocities over the block (see
-            :func:`~ergocover.control._kernels.second_order.run_block`).
-
-        Returns
-        -------
-        tuple of int
-            Steps taken (0: take the next one with :meth:`step`) and the next record index.
-        """
-        if not self.runs_blocks:
-            return 0, int(rec.k)
-        v = rec.v
-        self._team.check(x.shape[0])
-        kernel = _import_kernel()
-        obs = self.obstacles
-        assert obs is not None
-        buf, use_avoid, p_state, tracked = self._kernel_state(x, obs)
-        fn = self._compiled_phi()
-        moving = rec.c_now is not None and bool(self.avoidance)
-        if moving:
-            assert rec.c_vel is not None  # given with the centres
-            rec.c_speeds = np.array([self._obstacle_speeds(w) for w in rec.c_vel])
-        geometry = self._kernel_geometry(obs.centers, obs, None)
-        v_cap = float(self.scaling.v_max)
-        total = np.zeros(5, dtype=np.int64)
-        pair_keep = self.agent_keepout * PAIR_INFLATE if self.agent_keepout > 0.0 else 0.0
-        done, k = kernel.run_block(
-            buf,
-            x,
-            v,
-            steps,
-            self.metric,
-            fn,
-            (self.dt, self.f_max, self.damping, self.gain, v_cap, self.scaling.epsilon),
-            (*geometry, moving, use_avoid),
-            p_state,
-            tracked,
-            self.stats.max_request,
-            pair_keep,
-            total,
-            rec,
-        )
-        st = self.stats
-        st.steps += done
-        self.kernel_paths[0] += done
-        st.fallback += int(total[0])
-        st.tracking += int(total[1])
-        st.force_cuts += int(total[2])
-        st.filter_acted += int(total[3])
-        st.speed_caps += int(total[4])
-        st.max_request = float(buf.request[0])
-        return done, k
 
     def set_escaping(self, mask: NDArray[np.bool_] | None) -> None:
         """No escape mode: force-bounded agents keep the braking invariant instead (no-op).
@@ -1420,13 +942,6 @@ class SecondOrderController(TeamSteps):
                     x[idx], v[idx], self._p[idx], which[idx] - m_c, s_off, s_vel
                 )
             self.stats.tracking += int(near.sum())
-
-
-def _import_kernel() -> Any:
-    """:mod:`ergocover.control._kernels.second_order`, imported on first use."""
-    from ergocover.control import _kernels
-
-    return _kernels.load("second_order")
 
 
 def default_speed_cap(

@@ -12,6 +12,14 @@ engine
 _events
     A run's agent events (failures, joins, the failed agents that stay put), a base class of
     the simulation.
+_checks
+    The safety bookkeeping of every step, checked a block at a time, and the closest pair
+    (a base class of the simulation).
+_saving
+    The record window, checkpoints, the result and the summary of a run (a base class of the
+    simulation).
+_state
+    The simulation's state, declared once for the base classes it is made of.
 results
     :class:`~ergocover.sim.results.Result` and its files (written atomically).
 summary

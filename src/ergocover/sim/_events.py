@@ -9,45 +9,23 @@ and warn when no agent is left; the simulation inherits them.
 from __future__ import annotations
 
 import warnings
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ergocover.control.safety.braking import brake_velocity, braking_distance
 from ergocover.core.errors import NoAgentsLeftWarning, user_stacklevel
+from ergocover.sim._state import EngineState
 
 if TYPE_CHECKING:
-    from ergocover.control.contract import Controller
-    from ergocover.geometry.shapes import ShapeSet
-    from ergocover.sim.problem import Problem, SimConfig
+    pass
 
 FloatArray = NDArray[np.float64]
 
 
-class EventSteps:
+class EventSteps(EngineState):
     """The event methods of the simulation (a base class of it)."""
-
-    if TYPE_CHECKING:  # what they read of the simulation
-        problem: Problem
-        config: SimConfig
-        ctrl: Controller
-        dt: float
-        steps: int
-        second: bool
-        x: FloatArray
-        v: FloatArray
-        anchor: FloatArray
-        active: NDArray[np.bool_]
-        pending: NDArray[np.int64]
-        join_delays: int
-        _events: dict[int, list[Any]]
-        _event_index: dict[int, int]
-        _shapes: ShapeSet | None
-
-        def _centers(self, t: float) -> FloatArray: ...
-
-        def _offsets(self, t: float) -> FloatArray | None: ...
 
     def _may_block(self) -> bool:
         """With events: whether the next steps may run in compiled blocks (every agent active,

@@ -19,6 +19,11 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
 _NAN = float("nan")
 
 # Keys written only for second-order runs (absent, not null, for first-order ones).
@@ -301,3 +306,43 @@ def _coerce(key: str, value: Any) -> Any:
     if key == "s_star":
         return None if value is None else tuple(_float(v) for v in value)
     return "" if value is None else str(value)
+
+
+def loglog_slope(t: FloatArray, phi: FloatArray, t0: float, t1: float) -> float:
+    """Least-squares slope of ``log phi`` against ``log t`` over a time window.
+
+    Parameters
+    ----------
+    t, phi
+        Recorded times and metric values.
+    t0, t1
+        The window ``[t0, t1]``.
+
+    Returns
+    -------
+    float
+        The slope; ``nan`` with fewer than two positive finite samples in the window.
+    """
+    sel = (t >= t0) & (t <= t1) & np.isfinite(phi) & (phi > 0)
+    if sel.sum() < 2:
+        return float("nan")
+    return float(np.polyfit(np.log(t[sel]), np.log(phi[sel]), 1)[0])
+
+
+def phi_at(t: FloatArray, phi: FloatArray, when: float) -> float:
+    """The metric at the recorded time closest to a given one.
+
+    Parameters
+    ----------
+    t, phi
+        Recorded times and metric values.
+    when
+        The time wanted.
+
+    Returns
+    -------
+    float
+        ``phi`` at the nearest recorded time.
+    """
+    i = int(np.argmin(np.abs(t - when)))
+    return float(phi[i])

@@ -11,6 +11,9 @@ checks
 second_order
     The compiled second-order step (eq. 19-21, 30-32 and the braking invariant) and its block
     loop.
+state
+    The structured state the kernels take: one named tuple per concept (the harmonic sums'
+    tables, the metric, the law's constants, the records, the obstacles' motion).
 
 The numpy modules of :mod:`ergocover.control`, :mod:`ergocover.geometry` and
 :mod:`ergocover.core` hold the primitives; these modules compile the same functions

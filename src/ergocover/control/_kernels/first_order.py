@@ -51,7 +51,7 @@ from numba.extending import overload, register_jitable
 from numpy.typing import NDArray
 
 from ergocover.control import avoidance
-from ergocover.control._kernels import checks
+from ergocover.control._kernels import checks, state
 
 # the cell grid and the nothing-to-do tests live in checks; named here too, as before (the
 # controllers, the engine and the second-order kernels reach them through this module)
@@ -346,7 +346,7 @@ for _fn in PRIMITIVES:
 # stale machine code.
 def _sources_hash() -> int:
     files = {inspect.getsourcefile(fn) for fn in PRIMITIVES}
-    files |= {inspect.getsourcefile(m) for m in (_linalg, _tolerances, checks)}
+    files |= {inspect.getsourcefile(m) for m in (_linalg, _tolerances, checks, state)}
     digest = hashlib.sha256()
     for name in sorted(f for f in files if f is not None):
         digest.update(Path(name).read_bytes())
@@ -508,6 +508,19 @@ _CHUNK = 2048
 
 
 @register_jitable
+def harmonics(x, spec, mu, traj, agent_time, dt):
+    """Eq. 5 and 16 for the team at ``x``: the tables, this step added to the sums ``traj``,
+    every ``B_j`` in ``spec.b`` (``spec`` a
+    :class:`~ergocover.control._kernels.state.Spectral`); both orders' step."""
+    tables(x, spec.omega1, spec.cos_t, spec.sin_t)
+    c, sn, a, fd, lam = spec.cos_t, spec.sin_t, spec.a, spec.fd, spec.lam
+    if c.shape[0] == 2:
+        spectral2(c, sn, a, fd, lam, mu, traj, agent_time, dt, spec.tmp, spec.g, spec.b, spec.work)
+    else:
+        spectral3(c, sn, a, fd, lam, mu, traj, agent_time, dt, spec.tmp, spec.g, spec.b, spec.work)
+
+
+@register_jitable
 def _blend_chunk(rel, ori, dist, who, consts, k, code, alpha_prod, acc):
     """Add the first ``k`` listed pairs to eq. 29: bumps (eq. 25) and fields (eq. 23) at once."""
     alpha = bumps.bump_alpha(code, dist, consts)
@@ -610,36 +623,26 @@ def _blend(x, p, centers, outer_sq, table, agent_outer_sq, inter, code):
 
 
 @register_jitable
-def _avoid(
-    x,
-    b,
-    centers,
-    outer_sq,
-    table,
-    agent_outer_sq,
-    inter,
-    code,
-    use_avoid,
-    safety,
-    u_max,
-    dt,
-    upper,
-    keepout,
-    reach_sq,
-    u,
-    counts,
-):
+def _avoid(x, b, centers, law, safety, u, counts):
     """The controls from ``B_j``: eq. 18, 29, 24, the walls and the safety filter.
 
     The direction, the bound and the walls run on the whole team at once (the primitives'
     batch form: a few arrays per step, not a few per agent); the filter runs per agent, on the
-    agents near a ball.
+    agents near a ball. ``law`` is the team's :class:`~ergocover.control._kernels.state.Law`;
+    ``safety`` overrides its ``safety`` (0: the bounded control, unfiltered).
     """
+    u_max = law.u_max
+    dt = law.dt
+    upper = law.upper
+    keepout = law.keepout
+    use_avoid = law.use_avoid
     n_agents, n = x.shape
     mo = centers.shape[0]
     p, zero = avoidance.ergodic_direction(b)
     if use_avoid:
-        direction = _blend(x, p, centers, outer_sq, table, agent_outer_sq, inter, code)
+        direction = _blend(
+            x, p, centers, law.outer_sq, law.table, law.agent_outer_sq, law.inter, law.code
+        )
     else:
         direction = -p
     # normalised even without avoidance (|p| = 1 to rounding), as the kernel always did
@@ -665,7 +668,7 @@ def _avoid(
             for i in range(n):
                 e = x[j, i] - centers[o, i]
                 q += e * e
-            if q < reach_sq[o]:
+            if q < law.reach_sq[o]:
                 near = True
         if near:
             vj, acted, held = static.filter_near(x[j], v[j], dt, upper, centers, keepout)
@@ -723,65 +726,16 @@ def _phi_sum(trajectory_sum, agent_time, mu, lambdas_flat):
 def _entry_points(token: int):
     """The cached entry points; ``token`` keys the cache by the sources they compile."""
 
-    def step(
-        x,
-        omega1,
-        cos_t,
-        sin_t,
-        a,
-        fd,
-        lam,
-        mu,
-        traj,
-        agent_time,
-        dt,
-        tmp,
-        g,
-        b,
-        work,
-        centers,
-        outer_sq,
-        table,
-        agent_outer_sq,
-        inter,
-        code,
-        use_avoid,
-        safety,
-        u_max,
-        upper,
-        keepout,
-        reach_sq,
-        u,
-        counts,
-    ):
-        """One first-order step, all of it compiled, 2-D and 3-D alike."""
+    def step(x, spec, mu, traj, agent_time, centers, law, safety, u, counts):
+        """One first-order step, all of it compiled, 2-D and 3-D alike: ``spec`` the team's
+        :class:`~ergocover.control._kernels.state.Spectral` buffers, ``law`` its
+        :class:`~ergocover.control._kernels.state.Law`, ``safety`` as :func:`_avoid` takes it.
+        """
         counts[:] = 0
         if token < 0:  # never; see _sources_hash
             return
-        tables(x, omega1, cos_t, sin_t)
-        if cos_t.shape[0] == 2:
-            spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
-        else:
-            spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
-        _avoid(
-            x,
-            b,
-            centers,
-            outer_sq,
-            table,
-            agent_outer_sq,
-            inter,
-            code,
-            use_avoid,
-            safety,
-            u_max,
-            dt,
-            upper,
-            keepout,
-            reach_sq,
-            u,
-            counts,
-        )
+        harmonics(x, spec, mu, traj, agent_time, law.dt)
+        _avoid(x, spec.b, centers, law, safety, u, counts)
 
     def phi(trajectory_sum, agent_time, mu, lambdas_flat, buf):
         """:func:`~ergocover.core.metric.phi_value`, compiled: :func:`_phi_sum` (``buf``
@@ -852,34 +806,26 @@ class NumbaStep:
         agent_outer: float,
     ) -> None:
         self.n_agents = n_agents
-        n, m = basis.ndim, basis.modes
-        self.ndim = n
-        self.modes = m
-        # per-axis factors, tables (n, N, m) and coefficient buffers flattened to (m, m^(n-1))
-        self.omega1 = np.ascontiguousarray(basis.omega[:, 1])
-        self.a = np.ascontiguousarray(basis.axis_norm)
-        self.fd = np.ascontiguousarray(-basis.axis_norm * basis.omega)
-        self.lam = np.ascontiguousarray(basis.lambdas).reshape(m, -1)
-        self.cos_t = np.empty((n, n_agents, m))
-        self.sin_t = np.empty((n, n_agents, m))
-        self.tmp = np.empty(self.lam.shape)
-        self.g = np.empty(self.lam.shape)
-        self.b = np.empty((n_agents, n))
-        self.work = np.empty((4, n_agents, m))  # the rows of spectral2's matrix products
-        self.dt = float(dt)
-        self.u_max = float(u_max)
-        self.use_avoid = avoidance is not None
-        self.inter = bool(avoidance is not None and avoidance.inter_agent)
-        # 2: the walls and the static filter; 1: the walls only (no filter, or no avoidance);
-        # 0 (a step's choice): neither, the bounded control for the moving-obstacle filter
-        self.safety = 2 if avoidance is not None and avoidance.safety_filter else 1
-        self.code = bumps.BUMP_CODES[avoidance.bump] if avoidance is not None else 0
-        self.keepout = np.ascontiguousarray(keepout, dtype=np.float64)
-        self.outer_sq = np.ascontiguousarray(outer_sq, dtype=np.float64)
-        self.reach_sq = np.ascontiguousarray(reach_sq, dtype=np.float64)
-        self.table = np.ascontiguousarray(table, dtype=np.float64)
-        self.agent_outer_sq = float(agent_outer**2 * _tolerances.PREFILTER_SLACK)
-        self.upper = np.ascontiguousarray(basis.domain.upper)
+        self.ndim = basis.ndim
+        self.modes = basis.modes
+        self.spec = state.spectral_buffers(basis, n_agents)
+        self.law = state.Law(
+            u_max=float(u_max),
+            dt=float(dt),
+            upper=np.ascontiguousarray(basis.domain.upper, dtype=np.float64),
+            use_avoid=avoidance is not None,
+            inter=bool(avoidance is not None and avoidance.inter_agent),
+            code=int(bumps.BUMP_CODES[avoidance.bump]) if avoidance is not None else 0,
+            # 2: the walls and the static filter; 1: the walls only (no filter, or no
+            # avoidance); 0 (a step's choice): neither, the bounded control for the
+            # moving-obstacle filter
+            safety=2 if avoidance is not None and avoidance.safety_filter else 1,
+            keepout=np.ascontiguousarray(keepout, dtype=np.float64),
+            outer_sq=np.ascontiguousarray(outer_sq, dtype=np.float64),
+            reach_sq=np.ascontiguousarray(reach_sq, dtype=np.float64),
+            table=np.ascontiguousarray(table, dtype=np.float64),
+            agent_outer_sq=float(agent_outer**2 * _tolerances.PREFILTER_SLACK),
+        )
         self.counts = np.zeros(3, dtype=np.int64)
         self._centers: FloatArray = np.zeros((0, basis.ndim))
         self._centers_src: object = None
@@ -918,44 +864,29 @@ class NumbaStep:
             of this step (a buffer, overwritten by the next step).
         """
         u = np.empty((self.n_agents, self.ndim))
-        if centers is not self._centers_src:
-            self._centers = np.ascontiguousarray(centers, dtype=np.float64)
-            self._centers_src = centers
         m = self.modes
         if not trajectory_sum.flags.c_contiguous:  # pragma: no cover - the metric's own buffer
             raise ValueError("trajectory_sum must be C-contiguous (it is updated in place)")
         _step(
             x if x.flags.c_contiguous else np.ascontiguousarray(x),
-            self.omega1,
-            self.cos_t,
-            self.sin_t,
-            self.a,
-            self.fd,
-            self.lam,
+            self.spec,
             np.ascontiguousarray(mu).reshape(m, -1),
             trajectory_sum.reshape(m, -1),  # a view: the sums are updated in place
             agent_time,
-            self.dt,
-            self.tmp,
-            self.g,
-            self.b,
-            self.work,
-            self._centers,
-            self.outer_sq,
-            self.table,
-            self.agent_outer_sq,
-            self.inter,
-            self.code,
-            self.use_avoid,
-            self.safety if filtered else 0,
-            self.u_max,
-            self.upper,
-            self.keepout,
-            self.reach_sq,
+            self._contiguous(centers),
+            self.law,
+            self.law.safety if filtered else 0,
             u,
             self.counts,
         )
         return u, self.counts
+
+    def _contiguous(self, centers: FloatArray) -> FloatArray:
+        """``centers`` as a C-contiguous float array, converted once per array given."""
+        if centers is not self._centers_src:
+            self._centers = np.ascontiguousarray(centers, dtype=np.float64)
+            self._centers_src = centers
+        return self._centers
 
     def run_block(
         self,
@@ -1014,309 +945,218 @@ class NumbaStep:
         tuple of int
             Steps taken and the next record index.
         """
-        if centers is not self._centers_src:
-            self._centers = np.ascontiguousarray(centers, dtype=np.float64)
-            self._centers_src = centers
-        m = self.modes
-        clock = np.array([metric.agent_time, metric.time])
-        u = np.empty((self.n_agents, self.ndim))
-        moving = rec.c_now is not None
-        none3 = np.empty((1, centers.shape[0], self.ndim))
-        c_now = rec.c_now if moving else none3
-        c_next = rec.c_next if moving else none3
-        traj_save = np.empty((m, metric.trajectory_sum.size // m)) if moving else self.tmp
+        met = state.metric_state(metric, phi, self.n_agents * self.law.dt)
+        mot = state.motion(rec, centers.shape[0], self.ndim)
+        traj_save = np.empty(met.traj.shape) if mot.moving else self.spec.tmp
         done, k = _block(
             x,
             steps,
-            self.omega1,
-            self.cos_t,
-            self.sin_t,
-            self.a,
-            self.fd,
-            self.lam,
-            np.ascontiguousarray(metric.mu).reshape(m, -1),
-            metric.trajectory_sum.reshape(m, -1),
-            metric.mu,
-            metric.trajectory_sum,
-            phi.lambdas_flat,
-            phi.buf,
-            clock,
-            self.n_agents * self.dt,
-            self.dt,
-            self.tmp,
-            self.g,
-            self.b,
-            self.work,
-            self._centers,
-            self.outer_sq,
-            self.table,
-            self.agent_outer_sq,
-            self.inter,
-            self.code,
-            self.use_avoid,
-            self.safety,
-            self.u_max,
-            self.upper,
-            self.keepout,
-            self.reach_sq,
-            u,
-            self.counts,
-            total,
-            guard,
-            np.ascontiguousarray(radii, dtype=np.float64),
-            np.zeros((self.n_agents, self.ndim)),
-            exits,
-            pair_keep,
-            float(_tolerances.PAIR_INFLATE),
-            int(team._ROUNDS),
-            np.ones(self.n_agents),
-            pair_stats,
-            rec.every,
-            rec.done,
-            rec.n_steps,
-            rec.k,
-            rec.base,
-            rec.cap,
-            rec.u_sum,
-            rec.r_t,
-            rec.r_pos,
-            rec.r_ctl,
-            rec.r_phi,
-            rec.bx,
-            rec.bu,
-            rec.brec,
-            rec.j0,
-            moving,
-            c_now,
-            c_next,
-            rec.r_cen,
-            rec.bc,
-            np.empty((self.n_agents, self.ndim)),
-            traj_save,
+            self.spec,
+            met,
+            self._contiguous(centers),
+            self.law,
+            (np.empty((self.n_agents, self.ndim)), self.counts, total),
+            state.Guard(
+                bool(guard),
+                np.ascontiguousarray(radii, dtype=np.float64),
+                np.zeros((self.n_agents, self.ndim)),
+                exits,
+            ),
+            state.PairFilter(
+                float(pair_keep),
+                float(_tolerances.PAIR_INFLATE),
+                int(team._ROUNDS),
+                np.ones(self.n_agents),
+                pair_stats,
+            ),
+            state.records(rec),
+            mot,
+            (np.empty((self.n_agents, self.ndim)), traj_save),
         )
-        metric.agent_time = float(clock[0])
-        metric.time = float(clock[1])
+        state.store_clock(metric, met)
         return int(done), int(k)
 
 
 # ---------------------------------------------------------------- the compiled engine loop
 
 
+@register_jitable
+def _finite(x):
+    """Whether every entry of ``x`` is finite."""
+    for j in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            if not math.isfinite(x[j, i]):
+                return False
+    return True
+
+
+@register_jitable
+def _euler(x, u, dt):
+    """The Euler step ``x += u dt``, in place."""
+    for j in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            x[j, i] = x[j, i] + u[j, i] * dt
+
+
+@register_jitable
+def _steer_out(x, u, steer, u_max, dt, upper):
+    """FirstOrderController._steer_out on the agents steered out of a margin (their rows of
+    ``steer`` are unit vectors): the outward normal at the bound, without the components that
+    would leave the box."""
+    speed = u_max * (1.0 - 1e-12)
+    for j in range(x.shape[0]):
+        if _any_nonzero(steer[j]):
+            for i in range(x.shape[1]):
+                e = speed * steer[j, i]
+                end = x[j, i] + e * dt
+                u[j, i] = 0.0 if (end < 0.0 or end > upper[i]) else e
+
+
+@register_jitable
+def _filter_pairs(x, u, dt, pairs):
+    """The first-order pair filter on the step's controls ``u`` (scaled in place), as the
+    per-step path runs it (the same compiled rounds); ``pairs`` a
+    :class:`~ergocover.control._kernels.state.PairFilter`, whose counts it adds to."""
+    scale = pairs.scale
+    stats = pairs.stats
+    stats[2] += _team_filter(x, u, dt, pairs.keep, pairs.inflate, pairs.rounds, scale)
+    acted = 0
+    for j in range(x.shape[0]):
+        if scale[j] < 1.0:
+            acted += 1
+            if scale[j] == 0.0:
+                stats[1] += 1
+    if acted:
+        stats[0] += acted
+        for j in range(x.shape[0]):
+            for i in range(x.shape[1]):
+                u[j, i] = u[j, i] * scale[j]
+
+
+@register_jitable
+def keep_step(recs, met, mot, s, k, x, u, v, second, agent_time, dt):
+    """Keep step ``s`` of a block (either order): its state in the block's rows and, when it is
+    due, its record (:func:`~ergocover.control.blocks.write_record`, phi, the velocities of the
+    second order, the obstacles' centres when they move). Returns ``(recorded, next k)``.
+
+    ``recs``, ``met`` and ``mot`` are the block's
+    :class:`~ergocover.control._kernels.state.Records`,
+    :class:`~ergocover.control._kernels.state.MetricState` and
+    :class:`~ergocover.control._kernels.state.Motion`; ``v`` the velocities (``second``) or
+    unused.
+    """
+    done = recs.done + s + 1
+    recorded = done == min(k * recs.every, recs.n_steps)
+    jj = recs.j0 + s
+    recs.bx[jj] = x
+    recs.bu[jj] = u
+    if second:
+        recs.bv[jj] = v
+    if mot.moving:
+        recs.bc[jj] = mot.next[s]
+    recs.brec[jj] = k if recorded else -1
+    if recs.every != 1:
+        recs.u_sum[:, :] += u
+    if recorded:
+        r = k - recs.base
+        every, n_steps = recs.every, recs.n_steps
+        write_record(
+            recs.r_t, recs.r_pos, recs.r_ctl, r, done, dt, x, u, recs.u_sum, every, k, n_steps
+        )
+        if second:
+            recs.r_vel[r] = v
+        if mot.moving:
+            recs.r_cen[r] = mot.next[s]
+        recs.r_phi[r] = _phi(met.traj_full, agent_time, met.mu_full, met.lam_flat, met.phi_buf)
+        k += 1
+    return recorded, k
+
+
 def _block_entry(token: int):
     """The compiled block of steps; ``token`` keys the cache as in :func:`_entry_points`."""
 
-    def block(
-        x,
-        steps,
-        omega1,
-        cos_t,
-        sin_t,
-        a,
-        fd,
-        lam,
-        mu,
-        traj,
-        mu_full,
-        traj_full,
-        lam_flat,
-        phi_buf,
-        clock,
-        n_dt,
-        dt,
-        tmp,
-        g,
-        b,
-        work,
-        centers,
-        outer_sq,
-        table,
-        agent_outer_sq,
-        inter,
-        code,
-        use_avoid,
-        safety,
-        u_max,
-        upper,
-        keepout,
-        reach_sq,
-        u,
-        counts,
-        total,
-        guard,
-        radii,
-        steer_dir,
-        exits,
-        pair_keep,
-        inflate,
-        rounds,
-        scale,
-        pair_stats,
-        every,
-        done0,
-        n_steps,
-        k0,
-        base,
-        cap,
-        u_sum,
-        r_t,
-        r_pos,
-        r_ctl,
-        r_phi,
-        bx,
-        bu,
-        brec,
-        j0,
-        moving,
-        c_now,
-        c_next,
-        r_cen,
-        bc,
-        v_buf,
-        traj_save,
-    ):
+    def block(x, steps, spec, met, centers, law, bufs, guard, pairs, recs, mot, saves):
         """Up to ``steps`` first-order steps with their records; returns ``(steps done, k)``.
 
         Each step is the per-step path's when its "nothing to do" tests pass (no agent is
         inside an obstacle or outside the walls, and no measured pair is closer than the
         keep-out): the same kernel, the same guard steering agents out of a margin, the same
         pair filter where pairs come within its reach (the compiled rounds), the same Euler
-        step, the same record. The loop stops *before*
-        a step where a test fails (the caller takes that step on the full path) and *after*
-        the record that fills the record window.
+        step, the same record. The loop stops *before* a step where a test fails (the caller
+        takes that step on the full path) and *after* the record that fills the record window.
 
-        Among moving obstacles (``moving``; the step's centres ``c_now[s]`` and the next ones
-        ``c_next[s]``) each step is the law's bounded control, then the compiled test that the
-        moving-obstacle filter has nothing to do (:func:`moving_is_clear`); a step that fails
-        it, or whose pairs come within the pair filter's reach, is undone (the sums restored
-        from ``traj_save``) and left to the full path.
+        The state comes in the named tuples of :mod:`~ergocover.control._kernels.state`:
+        ``spec`` (:class:`Spectral`), ``met`` (:class:`MetricState`), ``law`` (:class:`Law`),
+        ``guard`` (:class:`Guard`), ``pairs`` (:class:`PairFilter`), ``recs``
+        (:class:`Records`) and ``mot`` (:class:`Motion`); ``bufs`` is ``(u, counts, total)``
+        (the step's controls and counts, and the block's counts, added to) and ``saves``
+        ``(v_buf, traj_save)``.
+
+        Among moving obstacles (``mot.moving``; the step's centres ``mot.now[s]`` and the next
+        ones ``mot.next[s]``) each step is the law's bounded control, then the compiled test
+        that the moving-obstacle filter has nothing to do (:func:`moving_is_clear`); a step
+        that fails it, or whose pairs come within the pair filter's reach, is undone (the sums
+        restored from ``traj_save``) and left to the full path.
         """
         if token < 0:  # never; see _sources_hash
-            return 0, k0
-        n_agents, ndim = x.shape
-        agent_time = clock[0]
-        time = clock[1]
+            return 0, recs.k
+        u, counts, total = bufs
+        v_buf, traj_save = saves
+        moving = mot.moving
+        dt = law.dt
+        upper = law.upper
+        agent_time = met.clock[0]
+        time = met.clock[1]
         # the measured-pair check of the per-step path (FirstOrderController._check_pairs)
-        floor = pair_keep * (1.0 - 1e-9)
+        floor = pairs.keep * (1.0 - 1e-9)
         floor_sq = floor * floor * (1.0 + 1e-12)
-        k = k0
+        k = recs.k
         s = 0
         while s < steps:
-            finite = True
-            for j in range(n_agents):
-                for i in range(ndim):
-                    if not math.isfinite(x[j, i]):
-                        finite = False
-            if not finite:
+            if not _finite(x):
                 break
             if moving:
-                centers = c_now[s]
+                centers = mot.now[s]
             steered = 0
-            if guard:
+            if guard.on:
                 # agents in a keep-out margin are steered out, as check_state decides; any
                 # other unsafe state is the full path's
-                steered = margin_exits(x, centers, radii, keepout, upper, steer_dir)
+                steered = margin_exits(x, centers, guard.radii, law.keepout, upper, guard.steer)
                 if steered < 0:
                     break
             # measured pairs closer than the keep-out: the per-step path pushes them apart
-            if pair_keep > 0.0 and not _apart(x, floor_sq):
+            if pairs.keep > 0.0 and not _apart(x, floor_sq):
                 break
             if moving:
-                traj_save[:, :] = traj
-            step_time, step_clock = advance_clock(agent_time, time, n_dt, dt)
-            _step(
-                x,
-                omega1,
-                cos_t,
-                sin_t,
-                a,
-                fd,
-                lam,
-                mu,
-                traj,
-                step_time,
-                dt,
-                tmp,
-                g,
-                b,
-                work,
-                centers,
-                outer_sq,
-                table,
-                agent_outer_sq,
-                inter,
-                code,
-                use_avoid,
-                0 if moving else safety,
-                u_max,
-                upper,
-                keepout,
-                reach_sq,
-                u,
-                counts,
-            )
+                traj_save[:, :] = met.traj
+            step_time, step_clock = advance_clock(agent_time, time, met.n_dt, dt)
+            safety = 0 if moving else law.safety
+            _step(x, spec, met.mu, met.traj, step_time, centers, law, safety, u, counts)
             if moving:
                 # the moving-obstacle filter's nothing-to-do test (its wall reflection kept)
-                if not moving_is_clear(x, u, dt, upper, c_next[s], keepout, v_buf):
-                    traj[:, :] = traj_save
+                if not moving_is_clear(x, u, dt, upper, mot.next[s], law.keepout, v_buf):
+                    met.traj[:, :] = traj_save
                     break
                 u[:, :] = v_buf
             if steered:
-                # FirstOrderController._steer_out: the outward normal at the bound, without the
-                # components that would leave the box
-                speed = u_max * (1.0 - 1e-12)
-                for j in range(n_agents):
-                    if _any_nonzero(steer_dir[j]):  # a steered agent's row is a unit vector
-                        for i in range(ndim):
-                            e = speed * steer_dir[j, i]
-                            end = x[j, i] + e * dt
-                            u[j, i] = 0.0 if (end < 0.0 or end > upper[i]) else e
-            if pair_keep > 0.0 and not pairs_are_apart(x, u, dt, pair_keep * inflate):
+                _steer_out(x, u, guard.steer, law.u_max, dt, upper)
+            if pairs.keep > 0.0 and not pairs_are_apart(x, u, dt, pairs.keep * pairs.inflate):
                 if moving:
-                    traj[:, :] = traj_save  # the pair filter among moving obstacles is numpy
+                    met.traj[:, :] = traj_save  # the pair filter among moving obstacles is numpy
                     break
-                # the pair filter, as the per-step path runs it (the same compiled rounds)
-                pair_stats[2] += _team_filter(x, u, dt, pair_keep, inflate, rounds, scale)
-                acted = 0
-                for j in range(n_agents):
-                    if scale[j] < 1.0:
-                        acted += 1
-                        if scale[j] == 0.0:
-                            pair_stats[1] += 1
-                if acted:
-                    pair_stats[0] += acted
-                    for j in range(n_agents):
-                        for i in range(ndim):
-                            u[j, i] = u[j, i] * scale[j]
+                _filter_pairs(x, u, dt, pairs)
             # the step is taken: its time and counts
             agent_time, time = step_time, step_clock
             for c in range(total.shape[0]):
                 total[c] += counts[c]
-            exits[0] += steered
-            for j in range(n_agents):
-                for i in range(ndim):
-                    x[j, i] = x[j, i] + u[j, i] * dt
-            done = done0 + s + 1
-            recorded = done == min(k * every, n_steps)
-            jj = j0 + s
-            bx[jj] = x
-            bu[jj] = u
-            if moving:
-                bc[jj] = c_next[s]
-            brec[jj] = k if recorded else -1
-            if every != 1:
-                u_sum += u
-            if recorded:
-                r = k - base
-                write_record(r_t, r_pos, r_ctl, r, done, dt, x, u, u_sum, every, k, n_steps)
-                if moving:
-                    r_cen[r] = c_next[s]
-                r_phi[r] = _phi(traj_full, agent_time, mu_full, lam_flat, phi_buf)
-                k += 1
+            guard.exits[0] += steered
+            _euler(x, u, dt)
+            recorded, k = keep_step(recs, met, mot, s, k, x, u, x, False, agent_time, dt)
             s += 1
-            if recorded and k - base == cap:
+            if recorded and k - recs.base == recs.cap:
                 break
-        clock[0] = agent_time
-        clock[1] = time
+        met.clock[0] = agent_time
+        met.clock[1] = time
         return s, k
 
     return numba.njit(cache=True)(block)

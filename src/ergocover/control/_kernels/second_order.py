@@ -48,9 +48,9 @@ from numba.extending import register_jitable
 from numpy.typing import NDArray
 
 from ergocover.control import avoidance
-from ergocover.control._kernels import checks
+from ergocover.control._kernels import checks, state
 from ergocover.control._kernels import first_order as _numba
-from ergocover.control.blocks import BlockRecord, write_record
+from ergocover.control.blocks import BlockRecord
 from ergocover.control.safety import braking, static
 from ergocover.core import _tolerances
 from ergocover.core.metric import advance_clock
@@ -69,7 +69,7 @@ _HEAD_ON_TOL = _tolerances.HEAD_ON_TOL
 def _sources_hash() -> int:
     """A hash of the sources this module compiles from other modules (see ``_numba``)."""
     files = {inspect.getsourcefile(fn) for fn in _numba.PRIMITIVES}
-    files |= {inspect.getsourcefile(m) for m in (braking, _numba, checks, _tolerances)}
+    files |= {inspect.getsourcefile(m) for m in (braking, _numba, checks, state, _tolerances)}
     digest = hashlib.sha256()
     for name in sorted(f for f in files if f is not None):
         digest.update(Path(name).read_bytes())
@@ -182,227 +182,227 @@ def _track(r, p, vel, rel, s_star, epsilon, v_cap, gain, fh, jac, out):
         out[i] = gain * (s * fh[i] - vel[i]) + acc
 
 
+@register_jitable
+def _declines(x, v, dyn, world, n_obs):
+    """Whether the compiled step declines the state (the numpy path takes it): the guard has
+    something to do (conservative, as ``_numba.state_is_clear``), or the speed cap, or braking
+    from the measured state runs into a static keep-out ball or a wall (a stricter test than
+    the numpy guard's, which raises for the obstacles themselves)."""
+    centers = world.centers[:n_obs]
+    if not _numba.state_is_clear(x, centers, world.keepout[:n_obs], dyn.upper):
+        return True
+    cap_sq = (dyn.v_cap * (1.0 + 1e-9)) ** 2
+    for j in range(x.shape[0]):
+        s2 = 0.0
+        for i in range(x.shape[1]):
+            s2 += v[j, i] * v[j, i]
+        if s2 > cap_sq:
+            return True
+    slack = 0.5 * _MEASURED_SLACK * np.max(dyn.upper)
+    for j in range(x.shape[0]):
+        if not _segment_clear(
+            x[j],
+            v[j],
+            dyn.f_max,
+            dyn.dt,
+            dyn.upper,
+            centers,
+            world.keepout,
+            world.speeds,
+            world.moving,
+            -slack,
+            True,
+        ):
+            return True
+    return False
+
+
+@register_jitable
+def _towards_centre(x, v, b, dyn, u, counts):
+    """Eq. 21, ``u_j = -F_max (c v_j + B_j) / |c v_j + B_j|``; where it vanishes, towards the
+    domain's centre (counted as a fallback)."""
+    n_agents, n = x.shape
+    upper = dyn.upper
+    w = np.empty(n)
+    for j in range(n_agents):
+        w2 = 0.0
+        for i in range(n):
+            w[i] = dyn.damping * v[j, i] + b[j, i]
+            w2 += w[i] * w[i]
+        norm = math.sqrt(w2)
+        if norm > 0:
+            for i in range(n):
+                u[j, i] = -dyn.f_max * w[i] / norm
+        else:
+            counts[0] += 1
+            d2 = 0.0
+            for i in range(n):
+                d2 += (0.5 * upper[i] - x[j, i]) ** 2
+            dn = math.sqrt(d2)
+            for i in range(n):
+                inward = (0.5 * upper[i] - x[j, i]) / dn if dn > 0 else 1.0 / math.sqrt(n)
+                u[j, i] = dyn.f_max * inward
+
+
+@register_jitable
+def _track_nearest(x, v, b, dyn, world, n_obs, p_state, tracked, u, counts):
+    """The velocity-field tracking (Conner et al.) of the nearest circle within its influence,
+    on the agents near one: its orientation frozen when tracking starts (``p_state``,
+    ``tracked`` updated in place), the tracking control in ``u``."""
+    n_agents, n = x.shape
+    centers = world.centers
+    keepout = world.keepout
+    p_now, _ = avoidance.ergodic_direction(b)
+    r = np.empty(n)
+    rel = np.empty(n)
+    fh = np.empty(n)
+    jac = np.empty((n, n))
+    row = np.empty(n)
+    for j in range(n_agents):
+        best = np.inf
+        which = -1
+        for m in range(n_obs):
+            d2 = 0.0
+            for i in range(n):
+                e = x[j, i] - centers[m, i]
+                d2 += e * e
+            d = math.sqrt(d2)
+            if d < world.influence[m] and d - keepout[m] < best:
+                best = d - keepout[m]
+                which = m
+        if which < 0:
+            tracked[j] = -1
+            continue
+        if tracked[j] < 0:
+            for i in range(n):
+                p_state[j, i] = p_now[j, i]
+        tracked[j] = which
+        counts[1] += 1
+        for i in range(n):
+            r[i] = x[j, i] - centers[which, i]
+            rel[i] = v[j, i] - world.vel[which, i] if world.moving else v[j, i]
+        s_star = world.s_star[which]
+        _track(r, p_state[j], v[j], rel, s_star, dyn.epsilon, dyn.v_cap, dyn.gain, fh, jac, row)
+        for i in range(n):
+            u[j, i] = row[i]
+
+
+@register_jitable
+def _cut_to_bound(u, f_max, counts, request):
+    """Count the requests above ``F_max``, keep the largest in ``request[0]`` and cut ``u`` to
+    the bound (eq. 24)."""
+    top = request[0]
+    for j in range(u.shape[0]):
+        s2 = 0.0
+        for i in range(u.shape[1]):
+            s2 += u[j, i] * u[j, i]
+        norm = math.sqrt(s2)
+        top = max(top, norm)
+        if norm > f_max * (1.0 + 1e-12):
+            counts[2] += 1
+    request[0] = top
+    u[:, :] = static.clip_to_bound(u, f_max)
+
+
+@register_jitable
+def _clear(start, vel, dyn, world, n_obs):
+    """Whether braking from ``start`` at ``vel`` keeps clear (``_segment_clear``, the step's
+    tolerance)."""
+    return _segment_clear(
+        start,
+        vel,
+        dyn.f_max,
+        dyn.dt,
+        dyn.upper,
+        world.centers[:n_obs],
+        world.keepout,
+        world.speeds,
+        world.moving,
+        _BRAKE_TOL,
+        False,
+    )
+
+
+@register_jitable
+def _braking_filter(x, v, u, dyn, world, n_obs, out, counts):
+    """The braking filter on the law's ``u``: per agent the proposal (speed-capped), else the
+    half-way blend, else braking, into ``out``; returns 2 when only the numpy escape fan can
+    keep an agent clear of a moving circle, else 0."""
+    n_agents, n = x.shape
+    dt = dyn.dt
+    start = np.empty(n)
+    v_next = np.empty(n)
+    v_brake = np.empty(n)
+    v_mid = np.empty(n)
+    status = 0
+    cut = dyn.f_max * dt
+    for j in range(n_agents):
+        s2 = 0.0
+        for i in range(n):
+            start[i] = x[j, i] + v[j, i] * dt
+            v_next[i] = v[j, i] + u[j, i] * dt
+            s2 += v_next[i] * v_next[i]
+        speed = math.sqrt(s2)
+        if speed > dyn.v_cap:
+            counts[4] += 1
+            scale = dyn.v_cap / speed
+            for i in range(n):
+                v_next[i] = v_next[i] * scale
+        if _clear(start, v_next, dyn, world, n_obs):
+            for i in range(n):
+                out[j, i] = (v_next[i] - v[j, i]) / dt
+            continue
+        counts[3] += 1
+        s2 = 0.0
+        for i in range(n):
+            s2 += v[j, i] * v[j, i]
+        vs = math.sqrt(s2)
+        brake_speed = min(cut, vs)
+        factor = brake_speed / (vs if vs > 0 else 1.0)
+        for i in range(n):
+            v_brake[i] = 0.0 if vs <= cut else v[j, i] - factor * v[j, i]
+            v_mid[i] = 0.5 * (v_next[i] + v_brake[i])
+        if _clear(start, v_mid, dyn, world, n_obs):
+            for i in range(n):
+                out[j, i] = (v_mid[i] - v[j, i]) / dt
+            continue
+        if world.moving and not _clear(start, v_brake, dyn, world, n_obs):
+            for m in range(n_obs):
+                if world.speeds[m] > 0:
+                    status = 2  # the numpy filter's escape fan
+        for i in range(n):
+            out[j, i] = (v_brake[i] - v[j, i]) / dt
+    if status == 0:
+        out[:, :] = static.clip_to_bound(out, dyn.f_max)
+    return status
+
+
 def _entry_points(token: int):
     """The cached entry points; ``token`` keys the cache by the sources they compile."""
 
-    def step(
-        x,
-        v,
-        omega1,
-        cos_t,
-        sin_t,
-        a,
-        fd,
-        lam,
-        mu,
-        traj,
-        agent_time,
-        dt,
-        tmp,
-        g,
-        b,
-        work,
-        f_max,
-        damping,
-        gain,
-        v_cap,
-        upper,
-        centers,
-        keepout,
-        influence,
-        s_star,
-        epsilon,
-        ovel,
-        speeds,
-        moving,
-        use_avoid,
-        p_state,
-        tracked,
-        u,
-        out,
-        counts,
-        request,
-    ):
+    def step(x, v, spec, mu, traj, agent_time, dyn, world, p_state, tracked, u, out, counts, req):
         """One second-order step up to the pair filter; returns the status (module doc).
 
-        ``u`` receives the law's controls cut to ``F_max``, ``out`` the braking filter's;
-        ``counts`` = [fallback, tracking, force cuts, filter acted, speed caps] and
-        ``request[0]`` the largest request so far.
+        ``spec``, ``dyn`` and ``world`` are the team's
+        :class:`~ergocover.control._kernels.state.Spectral`,
+        :class:`~ergocover.control._kernels.state.Dynamics` and
+        :class:`~ergocover.control._kernels.state.Circles`. ``u`` receives the law's
+        controls cut to ``F_max``, ``out`` the braking filter's; ``counts`` = [fallback,
+        tracking, force cuts, filter acted, speed caps] and ``req[0]`` the largest request
+        so far.
         """
         counts[:] = 0
         if token < 0:  # never; see _sources_hash
             return -1
-        n_agents, n = x.shape
-        n_obs = centers.shape[0] if use_avoid else 0
-        # the guard has nothing to do (conservative, as _numba.state_is_clear), nor the cap
-        if not _numba.state_is_clear(x, centers[:n_obs], keepout[:n_obs], upper):
+        n_obs = world.centers.shape[0] if world.use_avoid else 0
+        if _declines(x, v, dyn, world, n_obs):
             return 1
-        cap_sq = (v_cap * (1.0 + 1e-9)) ** 2
-        for j in range(n_agents):
-            s2 = 0.0
-            for i in range(n):
-                s2 += v[j, i] * v[j, i]
-            if s2 > cap_sq:
-                return 1
-        # nor does braking from the measured state run into a static keep-out ball or a wall (a
-        # stricter test than the numpy guard's, which raises for the obstacles themselves)
-        slack = 0.5 * _MEASURED_SLACK * np.max(upper)
-        for j in range(n_agents):
-            if not _segment_clear(
-                x[j], v[j], f_max, dt, upper, centers[:n_obs], keepout, speeds, moving, -slack, True
-            ):
-                return 1
-        _numba.tables(x, omega1, cos_t, sin_t)
-        if n == 2:
-            _numba.spectral2(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
-        else:
-            _numba.spectral3(cos_t, sin_t, a, fd, lam, mu, traj, agent_time, dt, tmp, g, b, work)
-        # eq. 21, towards the centre where c v + B vanishes
-        w = np.empty(n)
-        for j in range(n_agents):
-            w2 = 0.0
-            for i in range(n):
-                w[i] = damping * v[j, i] + b[j, i]
-                w2 += w[i] * w[i]
-            norm = math.sqrt(w2)
-            if norm > 0:
-                for i in range(n):
-                    u[j, i] = -f_max * w[i] / norm
-            else:
-                counts[0] += 1
-                d2 = 0.0
-                for i in range(n):
-                    d2 += (0.5 * upper[i] - x[j, i]) ** 2
-                dn = math.sqrt(d2)
-                for i in range(n):
-                    inward = (0.5 * upper[i] - x[j, i]) / dn if dn > 0 else 1.0 / math.sqrt(n)
-                    u[j, i] = f_max * inward
+        _numba.harmonics(x, spec, mu, traj, agent_time, dyn.dt)
+        _towards_centre(x, v, spec.b, dyn, u, counts)
         if n_obs:
-            p_now, _ = avoidance.ergodic_direction(b)
-            r = np.empty(n)
-            rel = np.empty(n)
-            fh = np.empty(n)
-            jac = np.empty((n, n))
-            row = np.empty(n)
-            for j in range(n_agents):
-                best = np.inf
-                which = -1
-                for m in range(n_obs):
-                    d2 = 0.0
-                    for i in range(n):
-                        e = x[j, i] - centers[m, i]
-                        d2 += e * e
-                    d = math.sqrt(d2)
-                    if d < influence[m] and d - keepout[m] < best:
-                        best = d - keepout[m]
-                        which = m
-                if which < 0:
-                    tracked[j] = -1
-                    continue
-                if tracked[j] < 0:
-                    for i in range(n):
-                        p_state[j, i] = p_now[j, i]
-                tracked[j] = which
-                counts[1] += 1
-                for i in range(n):
-                    r[i] = x[j, i] - centers[which, i]
-                    rel[i] = v[j, i] - ovel[which, i] if moving else v[j, i]
-                _track(r, p_state[j], v[j], rel, s_star[which], epsilon, v_cap, gain, fh, jac, row)
-                for i in range(n):
-                    u[j, i] = row[i]
-        top = request[0]
-        for j in range(n_agents):
-            s2 = 0.0
-            for i in range(n):
-                s2 += u[j, i] * u[j, i]
-            norm = math.sqrt(s2)
-            top = max(top, norm)
-            if norm > f_max * (1.0 + 1e-12):
-                counts[2] += 1
-        request[0] = top
-        u[:, :] = static.clip_to_bound(u, f_max)
-        # the braking filter: the proposal (capped), else the half-way blend, else braking
-        start = np.empty(n)
-        v_next = np.empty(n)
-        v_brake = np.empty(n)
-        v_mid = np.empty(n)
-        status = 0
-        cut = f_max * dt
-        for j in range(n_agents):
-            s2 = 0.0
-            for i in range(n):
-                start[i] = x[j, i] + v[j, i] * dt
-                v_next[i] = v[j, i] + u[j, i] * dt
-                s2 += v_next[i] * v_next[i]
-            speed = math.sqrt(s2)
-            if speed > v_cap:
-                counts[4] += 1
-                scale = v_cap / speed
-                for i in range(n):
-                    v_next[i] = v_next[i] * scale
-            if _segment_clear(
-                start,
-                v_next,
-                f_max,
-                dt,
-                upper,
-                centers[:n_obs],
-                keepout,
-                speeds,
-                moving,
-                _BRAKE_TOL,
-                False,
-            ):
-                for i in range(n):
-                    out[j, i] = (v_next[i] - v[j, i]) / dt
-                continue
-            counts[3] += 1
-            s2 = 0.0
-            for i in range(n):
-                s2 += v[j, i] * v[j, i]
-            vs = math.sqrt(s2)
-            brake_speed = min(cut, vs)
-            factor = brake_speed / (vs if vs > 0 else 1.0)
-            for i in range(n):
-                v_brake[i] = 0.0 if vs <= cut else v[j, i] - factor * v[j, i]
-                v_mid[i] = 0.5 * (v_next[i] + v_brake[i])
-            if _segment_clear(
-                start,
-                v_mid,
-                f_max,
-                dt,
-                upper,
-                centers[:n_obs],
-                keepout,
-                speeds,
-                moving,
-                _BRAKE_TOL,
-                False,
-            ):
-                for i in range(n):
-                    out[j, i] = (v_mid[i] - v[j, i]) / dt
-                continue
-            if moving and not _segment_clear(
-                start,
-                v_brake,
-                f_max,
-                dt,
-                upper,
-                centers[:n_obs],
-                keepout,
-                speeds,
-                moving,
-                _BRAKE_TOL,
-                False,
-            ):
-                for m in range(n_obs):
-                    if speeds[m] > 0:
-                        status = 2  # the numpy filter's escape fan
-            for i in range(n):
-                out[j, i] = (v_brake[i] - v[j, i]) / dt
-        if status == 0:
-            out[:, :] = static.clip_to_bound(out, f_max)
-        return status
+            _track_nearest(x, v, spec.b, dyn, world, n_obs, p_state, tracked, u, counts)
+        _cut_to_bound(u, dyn.f_max, counts, req)
+        return _braking_filter(x, v, u, dyn, world, n_obs, out, counts)
 
     return numba.njit(cache=True)(step)
 
@@ -550,18 +550,9 @@ class SecondOrderBuffers:
 
     def __init__(self, basis: Any, n_agents: int) -> None:
         self.n_agents = n_agents
-        n, m = basis.ndim, basis.modes
-        self.modes = m
-        self.omega1 = np.ascontiguousarray(basis.omega[:, 1])
-        self.a = np.ascontiguousarray(basis.axis_norm)
-        self.fd = np.ascontiguousarray(-basis.axis_norm * basis.omega)
-        self.lam = np.ascontiguousarray(basis.lambdas).reshape(m, -1)
-        self.cos_t = np.empty((n, n_agents, m))
-        self.sin_t = np.empty((n, n_agents, m))
-        self.tmp = np.empty(self.lam.shape)
-        self.g = np.empty(self.lam.shape)
-        self.b = np.empty((n_agents, n))
-        self.work = np.empty((4, n_agents, m))
+        n = basis.ndim
+        self.modes = basis.modes
+        self.spec = state.spectral_buffers(basis, n_agents)
         self.upper = np.ascontiguousarray(basis.domain.upper, dtype=np.float64)
         self.counts = np.zeros(5, dtype=np.int64)
         self.request = np.zeros(1)
@@ -614,8 +605,6 @@ def step(
         ``(status, u_law, u)``: the law's controls cut to ``F_max`` and the filtered ones
         (new arrays); ``buf.counts`` and ``buf.request`` hold this step's counts.
     """
-    dt, f_max, damping, gain, v_cap, epsilon = params
-    centers, keepout, influence, s_star, ovel, speeds, moving, use_avoid = geometry
     n_agents, n = x.shape
     m = buf.modes
     u = np.empty((n_agents, n))
@@ -624,34 +613,12 @@ def step(
     status = _step(
         x if x.flags.c_contiguous else np.ascontiguousarray(x),
         v if v.flags.c_contiguous else np.ascontiguousarray(v),
-        buf.omega1,
-        buf.cos_t,
-        buf.sin_t,
-        buf.a,
-        buf.fd,
-        buf.lam,
+        buf.spec,
         np.ascontiguousarray(mu).reshape(m, -1),
         trajectory_sum.reshape(m, -1),  # a view: the sums are updated in place
         agent_time,
-        dt,
-        buf.tmp,
-        buf.g,
-        buf.b,
-        buf.work,
-        f_max,
-        damping,
-        gain,
-        v_cap,
-        buf.upper,
-        centers,
-        keepout,
-        influence,
-        s_star,
-        epsilon,
-        ovel,
-        speeds,
-        moving,
-        use_avoid,
+        state.dynamics(params, buf.upper),
+        state.circles(geometry),
         p_state,
         tracked,
         u,
@@ -666,76 +633,7 @@ def _block_entry(token: int):
     """The compiled block of second-order steps; ``token`` keys the cache (``_entry_points``)."""
 
     def block(
-        x,
-        v,
-        steps,
-        omega1,
-        cos_t,
-        sin_t,
-        a,
-        fd,
-        lam,
-        mu,
-        traj,
-        mu_full,
-        traj_full,
-        lam_flat,
-        phi_buf,
-        clock,
-        n_dt,
-        dt,
-        tmp,
-        g,
-        b,
-        work,
-        f_max,
-        damping,
-        gain,
-        v_cap,
-        upper,
-        centers,
-        keepout,
-        influence,
-        s_star,
-        epsilon,
-        ovel,
-        speeds,
-        use_avoid,
-        p_state,
-        tracked,
-        u,
-        out,
-        counts,
-        request,
-        total,
-        pair_keep,
-        every,
-        done0,
-        n_steps,
-        k0,
-        base,
-        cap,
-        u_sum,
-        r_t,
-        r_pos,
-        r_vel,
-        r_ctl,
-        r_phi,
-        bx,
-        bu,
-        bv,
-        brec,
-        j0,
-        moving,
-        c_now,
-        c_vel,
-        c_speeds,
-        c_next,
-        r_cen,
-        bc,
-        traj_save,
-        p_save,
-        tracked_save,
+        x, v, steps, spec, met, dyn, world, mot, p_state, tracked, bufs, pair_keep, recs, saves
     ):
         """Up to ``steps`` second-order steps among circles with their records.
 
@@ -747,75 +645,68 @@ def _block_entry(token: int):
         path) and *after* the record that fills the record window. Returns
         ``(steps done, k)``.
 
-        Among moving obstacles (``moving``) step ``s`` takes the centres ``c_now[s]``, their
-        velocities ``c_vel[s]`` and speeds ``c_speeds[s]``, and records ``c_next[s]``; a step
-        the compiled step hands to the numpy escape fan (status 2) is undone.
+        The state comes in the named tuples of :mod:`~ergocover.control._kernels.state`
+        (``spec``, ``met``, ``dyn``, ``world``, ``mot``, ``recs``); ``bufs`` is ``(u, out,
+        counts, request, total)`` and ``saves`` ``(traj_save, p_save, tracked_save)``, what a
+        step undone restores. Among moving obstacles (``mot.moving``) step ``s`` takes the
+        centres ``mot.now[s]``, their velocities ``mot.vel[s]`` and speeds
+        ``mot.speeds[s]``, and records ``mot.next[s]``; a step the compiled step hands to the
+        numpy escape fan (status 2) is undone.
         """
         if token < 0:  # never; see _sources_hash
-            return 0, k0
-        n_agents, ndim = x.shape
-        agent_time = clock[0]
-        time = clock[1]
+            return 0, recs.k
+        u, out, counts, request, total = bufs
+        traj_save, p_save, tracked_save = saves
+        traj = met.traj
+        dt = dyn.dt
+        n_agents = x.shape[0]
+        moving = mot.moving
+        agent_time = met.clock[0]
+        time = met.clock[1]
         # SecondOrderController._check_pairs' floor (keep-out (1 - 1e-9)), from the inflated
         # keep-out, a little above it: the block never keeps a step the per-step path warns on
         floor = pair_keep / _PAIR_INFLATE * (1.0 - 1e-9) * (1.0 + 1e-12)
         floor_sq = floor * floor * (1.0 + 1e-12)
-        k = k0
+        k = recs.k
         s = 0
         while s < steps:
-            finite = True
-            for j in range(n_agents):
-                for i in range(ndim):
-                    if not (math.isfinite(x[j, i]) and math.isfinite(v[j, i])):
-                        finite = False
-            if not finite:
+            if not (_numba._finite(x) and _numba._finite(v)):
                 break
+            here = world
             if moving:
-                centers = c_now[s]
-                ovel = c_vel[s]
-                speeds = c_speeds[s]
+                here = state.Circles(
+                    mot.now[s],
+                    world.keepout,
+                    world.influence,
+                    world.s_star,
+                    mot.vel[s],
+                    mot.speeds[s],
+                    world.moving,
+                    world.use_avoid,
+                )
             # a measured pair closer than the keep-out: the per-step path warns about it
             if pair_keep > 0.0 and n_agents > 1 and not _numba._apart(x, floor_sq):
                 break
             near = (
-                pair_keep > 0.0 and n_agents > 1 and not team_is_apart(x, v, f_max, dt, pair_keep)
+                pair_keep > 0.0
+                and n_agents > 1
+                and not team_is_apart(x, v, dyn.f_max, dt, pair_keep)
             )
             request_was = request[0]
             if near or moving:  # the step may yet need numpy: keep what it changes
                 traj_save[:, :] = traj
                 p_save[:, :] = p_state
                 tracked_save[:] = tracked
+            step_time = agent_time + met.n_dt
             status = _step(
                 x,
                 v,
-                omega1,
-                cos_t,
-                sin_t,
-                a,
-                fd,
-                lam,
-                mu,
+                spec,
+                met.mu,
                 traj,
-                agent_time + n_dt,
-                dt,
-                tmp,
-                g,
-                b,
-                work,
-                f_max,
-                damping,
-                gain,
-                v_cap,
-                upper,
-                centers,
-                keepout,
-                influence,
-                s_star,
-                epsilon,
-                ovel,
-                speeds,
-                moving,
-                use_avoid,
+                step_time,
+                dyn,
+                here,
                 p_state,
                 tracked,
                 u,
@@ -825,7 +716,7 @@ def _block_entry(token: int):
             )
             if status == 1:  # declined before changing anything
                 break
-            if status == 2 or (near and not pairs_are_safe(x, v, out, f_max, dt, pair_keep)):
+            if status == 2 or (near and not pairs_are_safe(x, v, out, dyn.f_max, dt, pair_keep)):
                 # the escape fan or the pair filter acts: undo the step's law, the caller takes
                 # the full path
                 traj[:, :] = traj_save
@@ -833,37 +724,19 @@ def _block_entry(token: int):
                 tracked[:] = tracked_save
                 request[0] = request_was
                 break
-            agent_time, time = advance_clock(agent_time, time, n_dt, dt)
+            agent_time, time = advance_clock(agent_time, time, met.n_dt, dt)
             for c in range(total.shape[0]):
                 total[c] += counts[c]
             for j in range(n_agents):
-                for i in range(ndim):
+                for i in range(x.shape[1]):
                     x[j, i] = x[j, i] + v[j, i] * dt
                     v[j, i] = v[j, i] + out[j, i] * dt
-            done = done0 + s + 1
-            recorded = done == min(k * every, n_steps)
-            jj = j0 + s
-            bx[jj] = x
-            bu[jj] = out
-            bv[jj] = v
-            if moving:
-                bc[jj] = c_next[s]
-            brec[jj] = k if recorded else -1
-            if every != 1:
-                u_sum += out
-            if recorded:
-                r = k - base
-                write_record(r_t, r_pos, r_ctl, r, done, dt, x, out, u_sum, every, k, n_steps)
-                r_vel[r] = v
-                if moving:
-                    r_cen[r] = c_next[s]
-                r_phi[r] = _numba._phi(traj_full, agent_time, mu_full, lam_flat, phi_buf)
-                k += 1
+            recorded, k = _numba.keep_step(recs, met, mot, s, k, x, out, v, True, agent_time, dt)
             s += 1
-            if recorded and k - base == cap:
+            if recorded and k - recs.base == recs.cap:
                 break
-        clock[0] = agent_time
-        clock[1] = time
+        met.clock[0] = agent_time
+        met.clock[1] = time
         return s, k
 
     return numba.njit(cache=True)(block)
@@ -924,92 +797,31 @@ def run_block(
     tuple of int
         Steps taken and the next record index.
     """
-    dt, f_max, damping, gain, v_cap, epsilon = params
-    centers, keepout, influence, s_star, ovel, speeds, _moving, use_avoid = geometry
+    world = state.circles(geometry)
+    dyn = state.dynamics(params, buf.upper)
     n_agents, n = x.shape
-    m = buf.modes
-    clock = np.array([metric.agent_time, metric.time])
+    met = state.metric_state(metric, phi, n_agents * dyn.dt)
+    mot = state.motion(rec, world.centers.shape[0], n, world.moving)
+    # the step's moving flag is the block's: the obstacles' motion over it is given
+    world = world._replace(moving=mot.moving)
     buf.request[0] = max_request
-    moving = bool(_moving) and rec.c_now is not None
-    none3 = np.zeros((1, centers.shape[0], n))
-    c_now = rec.c_now if moving else none3
-    c_vel = rec.c_vel if moving else none3
-    c_speeds = rec.c_speeds if moving else np.zeros((1, centers.shape[0]))
-    c_next = rec.c_next if moving else none3
     done, k = _block(
         x,
         v,
         steps,
-        buf.omega1,
-        buf.cos_t,
-        buf.sin_t,
-        buf.a,
-        buf.fd,
-        buf.lam,
-        np.ascontiguousarray(metric.mu).reshape(m, -1),
-        metric.trajectory_sum.reshape(m, -1),
-        metric.mu,
-        metric.trajectory_sum,
-        phi.lambdas_flat,
-        phi.buf,
-        clock,
-        n_agents * dt,
-        dt,
-        buf.tmp,
-        buf.g,
-        buf.b,
-        buf.work,
-        f_max,
-        damping,
-        gain,
-        v_cap,
-        buf.upper,
-        centers,
-        keepout,
-        influence,
-        s_star,
-        epsilon,
-        ovel,
-        speeds,
-        use_avoid,
+        buf.spec,
+        met,
+        dyn,
+        world,
+        mot,
         p_state,
         tracked,
-        np.empty((n_agents, n)),
-        np.empty((n_agents, n)),
-        buf.counts,
-        buf.request,
-        total,
-        pair_keep,
-        rec.every,
-        rec.done,
-        rec.n_steps,
-        rec.k,
-        rec.base,
-        rec.cap,
-        rec.u_sum,
-        rec.r_t,
-        rec.r_pos,
-        rec.r_vel,
-        rec.r_ctl,
-        rec.r_phi,
-        rec.bx,
-        rec.bu,
-        rec.bv,
-        rec.brec,
-        rec.j0,
-        moving,
-        c_now,
-        c_vel,
-        c_speeds,
-        c_next,
-        rec.r_cen,
-        rec.bc,
-        np.empty_like(buf.tmp),
-        np.empty((n_agents, n)),
-        np.empty(n_agents, dtype=np.int64),
+        (np.empty((n_agents, n)), np.empty((n_agents, n)), buf.counts, buf.request, total),
+        float(pair_keep),
+        state.records(rec),
+        (np.empty_like(buf.spec.tmp), np.empty((n_agents, n)), np.empty(n_agents, dtype=np.int64)),
     )
-    metric.agent_time = float(clock[0])
-    metric.time = float(clock[1])
+    state.store_clock(metric, met)
     return int(done), int(k)
 
 

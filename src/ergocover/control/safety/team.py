@@ -322,6 +322,70 @@ def braking_path(
     return path
 
 
+def _braking_reach(
+    speed_now: FloatArray, vp: FloatArray | None, n_parked: int, f_max: float, dt: float
+) -> FloatArray:
+    """The farthest each agent, then each parked agent, gets: this step, then braking.
+
+    An agent's reach is its step, then braking to rest from *any* next velocity within the
+    force bound, not only the proposal's: a slide turns the proposal and can speed the agent
+    up, towards a partner that the proposal's reach left out (hypothesis found such a pair, 63
+    agents, ending 0.004 apart at keep-out 0.005). A parked agent at velocity ``v`` (``vp``,
+    ``None``: at rest) moves ``|v| dt``, then brakes from ``brake(v)``:
+    ``braking_distance(|v|)``.
+    """
+    reach = speed_now * dt + braking_distance(speed_now + f_max * dt, f_max, dt)
+    if not n_parked:
+        return reach
+    sp = np.zeros(n_parked) if vp is None else np.sqrt(dot_last(vp, vp))
+    return np.concatenate([reach, braking_distance(sp, f_max, dt)])
+
+
+def _parked_path(
+    pp: FloatArray, pv: FloatArray | None, f_max: float, dt: float, k_stop: int
+) -> FloatArray:
+    """The ``(k_stop + 2, P, n)`` path of parked agents at ``pp``: still (``pv`` ``None``), or
+    at full braking from their velocities ``pv``, like the braking rows of the team."""
+    if pv is None:
+        return np.broadcast_to(pp, (k_stop + 2, *pp.shape))
+    return braking_path(pp, pv, f_max, dt, k_stop + 1)
+
+
+def _closest_approach(
+    path: FloatArray, la: IntArray, lb: IntArray
+) -> tuple[FloatArray, FloatArray]:
+    """The closest approach of the pairs ``(la, lb)`` of rows of ``path`` ``(K + 2, ., n)``
+    over its segments, and their distance now (the first row)."""
+    n = path.shape[2]
+    rel = path[:, la] - path[:, lb]  # (K + 2, P, n)
+    start, seg = rel[:-1].reshape(-1, n), (rel[1:] - rel[:-1]).reshape(-1, n)
+    dist = segment_distance(start, seg).reshape(rel.shape[0] - 1, -1).min(axis=0)
+    return dist, np.sqrt(dot_last(rel[0], rel[0]))
+
+
+def _accept_slides(
+    slide: BoolArray,
+    slide_ok: SlideCheck,
+    points: FloatArray,
+    pairs: tuple[IntArray, IntArray],
+    controls: FloatArray,
+    velocities: FloatArray,
+    dt: float,
+    u_slide: FloatArray,
+    v_slide: FloatArray,
+) -> BoolArray:
+    """The agents of ``slide`` whose slide (:func:`_slides`, away from their partners in the
+    unsafe ``pairs``) ``slide_ok`` accepts; their slid controls and next velocities are
+    written into ``u_slide`` and ``v_slide``."""
+    idx, u_s, v_s = _slides(slide, points, pairs[0], pairs[1], controls, velocities, dt)
+    ok = slide_ok(idx, v_s)
+    accepted = np.zeros_like(slide)
+    accepted[idx[ok]] = True
+    u_slide[idx[ok]] = u_s[ok]
+    v_slide[idx[ok]] = v_s[ok]
+    return accepted
+
+
 def second_order_team_filter(
     positions: FloatArray,
     velocities: FloatArray,
@@ -374,7 +438,7 @@ def second_order_team_filter(
         ``conflicts`` counts the pairs still violating the invariant (possible only with
         ``locked`` agents, or from a state that did not satisfy it).
     """
-    n_agents, n = positions.shape
+    n_agents = positions.shape[0]
     none = np.zeros(n_agents, dtype=bool)
     n_parked = 0 if parked is None else parked.shape[0]
     if keepout <= 0.0 or n_agents + n_parked < 2 or n_agents == 0:
@@ -384,19 +448,11 @@ def second_order_team_filter(
     u_brake = clip_to_bound((v_brake - velocities) / dt, f_max)  # rounding can exceed f_max
     v_prop = velocities + controls * dt
     speed_now = np.sqrt(dot_last(velocities, velocities))
-    # the farthest an agent gets: this step, then braking to rest from *any* next velocity
-    # within the force bound, not only the proposal's: a slide turns the proposal and can
-    # speed the agent up, towards a partner that the proposal's reach left out (hypothesis
-    # found such a pair, 63 agents, ending 0.004 apart at keep-out 0.005)
-    reach = speed_now * dt + braking_distance(speed_now + f_max * dt, f_max, dt)
-    points = positions if parked is None else np.concatenate([positions, parked])
     vp = None
-    if n_parked:
-        if parked_velocities is not None and np.any(parked_velocities != 0.0):
-            vp = parked_velocities
-        sp = np.zeros(n_parked) if vp is None else np.sqrt(dot_last(vp, vp))
-        # a braking parked agent moves |v| dt, then brakes from brake(v): braking_distance(|v|)
-        reach = np.concatenate([reach, braking_distance(sp, f_max, dt)])
+    if n_parked and parked_velocities is not None and np.any(parked_velocities != 0.0):
+        vp = parked_velocities
+    reach = _braking_reach(speed_now, vp, n_parked, f_max, dt)
+    points = positions if parked is None else np.concatenate([positions, parked])
     a, b, _ = _candidate_pairs(points, reach, keep, upper, n_agents)
     if a.size == 0:
         return TeamFilterResult(controls, none, none)
@@ -417,11 +473,8 @@ def second_order_team_filter(
     parked_path = None
     if par.size:
         assert parked is not None
-        pp = parked[par - n_agents]
-        if vp is None:
-            parked_path = np.broadcast_to(pp, (k_stop + 2, par.size, n))
-        else:  # at full braking from their state, like the braking rows of the team
-            parked_path = braking_path(pp, vp[par - n_agents], f_max, dt, k_stop + 1)
+        pv = None if vp is None else vp[par - n_agents]
+        parked_path = _parked_path(parked[par - n_agents], pv, f_max, dt, k_stop)
     braking = np.zeros(n_agents, dtype=bool)
     sliding = np.zeros(n_agents, dtype=bool)
     u_slide = controls.copy()
@@ -446,13 +499,10 @@ def second_order_team_filter(
         path = np.concatenate([x0[None], braking_path(x_next, v_next, f_max, dt, k_stop)])
         if parked_path is not None:
             path = np.concatenate([path, parked_path], axis=1)
-        rel = path[:, la[sel]] - path[:, lb[sel]]  # (K + 2, P, n)
-        start, seg = rel[:-1].reshape(-1, n), (rel[1:] - rel[:-1]).reshape(-1, n)
-        dist = segment_distance(start, seg).reshape(rel.shape[0] - 1, -1).min(axis=0)
+        dist, now = _closest_approach(path, la[sel], lb[sel])
         closest[sel] = dist
         # a pair measured closer than the keep-out may not come closer, but may separate:
         # "bad" for it is any approach (else both brake for good and never part)
-        now = np.sqrt(dot_last(rel[0], rel[0]))
         bad[sel] = dist < np.minimum(keep, now)
         if round_ == _ROUNDS:
             break
@@ -464,12 +514,10 @@ def second_order_team_filter(
             break
         slide = newly & ~sliding
         if slide_ok is not None and slide.any():
-            idx, u_s, v_s = _slides(slide, points, a[bad], b[bad], controls, velocities, dt)
-            ok = slide_ok(idx, v_s)
-            slide[:] = False
-            slide[idx[ok]] = True
-            u_slide[idx[ok]] = u_s[ok]
-            v_slide[idx[ok]] = v_s[ok]
+            pairs = (a[bad], b[bad])
+            slide = _accept_slides(
+                slide, slide_ok, points, pairs, controls, velocities, dt, u_slide, v_slide
+            )
         else:
             slide[:] = False
         brake = newly & ~slide
