@@ -25,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 from ergocover.api import prepare
 from ergocover.control._kernels import first_order as K
 from ergocover.control.first_order import FirstOrderController
+from ergocover.core.metric import phi_value
 
 
 @njit
@@ -55,10 +56,10 @@ def _sums(
 
 
 @njit
-def _phi(n: int, traj: Any, agent_time: float, mu: Any, lam_flat: Any) -> float:
+def _phi(n: int, traj: Any, agent_time: float, mu: Any, lam_flat: Any, buf: Any) -> float:
     total = 0.0
     for _ in range(n):
-        total += K._phi_sum(traj, agent_time, mu, lam_flat)  # type: ignore[no-untyped-call]
+        total += phi_value(traj, agent_time, mu, lam_flat, buf)
     return total
 
 
@@ -121,7 +122,7 @@ def main() -> None:
     rows: dict[str, tuple[Any, ...]] = {
         "cosine tables": (_tables, x, sp.omega1, sp.cos_t, sp.sin_t),
         "harmonic sums and B_j": (_sums, *sums, sp.b, sp.work),
-        "phi": (_phi, traj, agent_time, mu, lam_flat),
+        "phi": (_phi, traj, agent_time, mu, lam_flat, np.empty_like(traj)),
         "guard (margin test)": (
             _margin,
             x,

@@ -569,3 +569,21 @@ def test_compiled_block_checks_against_brute_force(
     nearest = pd.min(axis=2)
     np.testing.assert_allclose(per, nearest.min(axis=1), rtol=0, atol=1e-15)
     assert below == int((nearest < keep).sum())
+
+
+@pytest.mark.parametrize("ndim", [2, 3])
+def test_compiled_phi_is_the_metric_phi_bit_for_bit(ndim: int) -> None:
+    # one primitive for both engines: the compiled phi is phi_value compiled, not a twin
+    pytest.importorskip("numba")
+    from ergocover.control._kernels import first_order as _numba
+    from ergocover.core.metric import ErgodicMetric
+
+    basis = FourierBasis(Domain((1.0, 1.5, 0.8)[:ndim]), 5)
+    mu = np.ascontiguousarray(mu_coefficients(Uniform(), basis, resolution=10))
+    metric = ErgodicMetric(basis, mu)
+    rng = np.random.default_rng(ndim)
+    for _ in range(5):
+        x = rng.uniform(0.0, 0.8, (3, ndim))
+        metric.accumulate(basis.sum_f(basis.tables(x)), n_agents=3, dt=0.01)
+        compiled = _numba.CompiledPhi(basis.lambdas)
+        assert compiled(metric.trajectory_sum, metric.agent_time, metric.mu) == metric.phi()

@@ -15,7 +15,6 @@ The code of its own:
   agents found by a counting-sort cell grid in linear time, :func:`_grid`, :func:`_pair_scan`);
 * the raw cosine tables (:func:`tables`, by the angle-addition recurrence) and the harmonic
   sums (eq. 5, 16) as BLAS products (:func:`spectral2`), or in one pass for one agent;
-* phi (eq. 2) in one pass (:func:`_phi_sum`);
 * the compiled engine loop (``_block``) with the guard's margin exits (:func:`margin_exits`,
   ``check_state``'s decisions bit for bit), the first-order pair filter's rounds (the numpy
   filter's, bit for bit) and the engine's closest pair (:func:`closest_pair`);
@@ -74,7 +73,7 @@ from ergocover.control.blocks import BlockRecord, write_record
 from ergocover.control.safety import static, team
 from ergocover.core import _linalg, _tolerances
 from ergocover.core.basis import FourierBasis
-from ergocover.core.metric import advance_clock
+from ergocover.core.metric import advance_clock, phi_value
 from ergocover.geometry import bumps, fields
 
 FloatArray = NDArray[np.float64]
@@ -334,6 +333,7 @@ PRIMITIVES = (
     static.first_contact,
     static.filter_near,
     advance_clock,
+    phi_value,
     write_record,
 )
 for _fn in PRIMITIVES:
@@ -690,39 +690,6 @@ def _avoid(x, b, centers, law, safety, u, counts):
             u[j] = 0.0
 
 
-@register_jitable
-def _phi_sum(trajectory_sum, agent_time, mu, lambdas_flat):
-    """``sum_k Lambda_k (S_k / A - mu_k)^2`` (eq. 2) in one pass: ``1 / A`` multiplied, not
-    divided per mode, and four interleaved partial sums added at the end in a fixed order
-    (the same bits wherever it is compiled; no reassociation). Twice as fast as the compiled
-    :func:`~ergocover.core.metric.phi_value`, which it equals to rounding."""
-    s = trajectory_sum.reshape(-1)
-    m = mu.reshape(-1)
-    lam = lambdas_flat
-    size = s.size
-    inv = 1.0 / agent_time
-    a0 = 0.0
-    a1 = 0.0
-    a2 = 0.0
-    a3 = 0.0
-    k = 0
-    while k + 4 <= size:
-        e0 = s[k] * inv - m[k]
-        e1 = s[k + 1] * inv - m[k + 1]
-        e2 = s[k + 2] * inv - m[k + 2]
-        e3 = s[k + 3] * inv - m[k + 3]
-        a0 += lam[k] * (e0 * e0)
-        a1 += lam[k + 1] * (e1 * e1)
-        a2 += lam[k + 2] * (e2 * e2)
-        a3 += lam[k + 3] * (e3 * e3)
-        k += 4
-    while k < size:
-        e0 = s[k] * inv - m[k]
-        a0 += lam[k] * (e0 * e0)
-        k += 1
-    return (a0 + a1) + (a2 + a3)
-
-
 def _entry_points(token: int):
     """The cached entry points; ``token`` keys the cache by the sources they compile."""
 
@@ -738,11 +705,11 @@ def _entry_points(token: int):
         _avoid(x, spec.b, centers, law, safety, u, counts)
 
     def phi(trajectory_sum, agent_time, mu, lambdas_flat, buf):
-        """:func:`~ergocover.core.metric.phi_value`, compiled: :func:`_phi_sum` (``buf``
-        unused)."""
+        """:func:`~ergocover.core.metric.phi_value`, compiled (the same function, so the same
+        bits as the numpy engine's phi of the same sums: its dot product is BLAS's in both)."""
         if token < 0:  # never; see _sources_hash
             return np.nan
-        return _phi_sum(trajectory_sum, agent_time, mu, lambdas_flat)
+        return phi_value(trajectory_sum, agent_time, mu, lambdas_flat, buf)
 
     jit = numba.njit(cache=True)
     return jit(step), jit(phi)
