@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 
 import matplotlib
 import pytest
@@ -12,6 +13,8 @@ from ergocover.control import _kernels
 
 matplotlib.use("Agg")
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the free-space basis's eigenpairs are cached on disk: the suite's cache is its own
+os.environ.setdefault("ERGOCOVER_CACHE_DIR", tempfile.mkdtemp(prefix="ergocover-test-cache-"))
 # the kernels compile as the command line compiles them (NUMBA_OPT=1 unless set): the suite
 # tests the code that `ergocover run` runs, and a fresh machine compiles it 3-4 times faster
 _kernels.prefer_fast_compile()

@@ -178,6 +178,26 @@ def test_every_method_is_safe_on_every_kind_of_world(
     assert res.summary.samples_below_agent_keepout == 0
 
 
+@pytest.mark.parametrize("world", WORLDS)
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_is_safe_with_the_free_space_basis(
+    method: str, world: str, tmp_path: Path
+) -> None:
+    # the same worlds with the Neumann eigenfunctions of the free space (hedac then solves on
+    # the free space itself): the basis changes the law, never the safety layer
+    data = _scenario(world, method, tmp_path)
+    data["basis"] = {"kind": "free-space", "modes": 16, "cell": 0.025}
+    s = scenario_from_dict(data)
+    problem = build_problem(s)
+    assert type(problem.basis).__name__ == "FreeSpaceBasis"
+    res = simulate(problem)
+    assert res.summary.complete
+    check_recorded_safety(res, problem, s.avoidance.team_keepout)
+    for key in ("samples_inside_obstacles", "samples_outside_domain"):
+        assert res.summary[key] == 0, key
+    assert res.summary.samples_below_agent_keepout == 0
+
+
 # ---------------------------------------------------------------------------- random worlds
 PEERS = tuple(m for m in METHODS if m != "ergodic")
 

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import SpectralBasis
 from ergocover.core.densities import Density
 from ergocover.core.errors import ArgumentError
 from ergocover.geometry.masking import masked_mu
@@ -91,7 +91,7 @@ def obstacle_set(obstacles: Any, ndim: int, who: str) -> ObstacleSet:
     )
 
 
-def target_coefficients(mu: Any, basis: FourierBasis, obstacles: ObstacleSet, who: str) -> Any:
+def target_coefficients(mu: Any, basis: SpectralBasis, obstacles: ObstacleSet, who: str) -> Any:
     """The ``mu`` argument of a controller: coefficients as given, or a density projected.
 
     A :class:`~ergocover.core.densities.Density` (e.g. ``ergocover.Uniform()``) becomes its

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from ergocover.control.avoidance import AvoidanceOptions
     from ergocover.control.contract import TeamSize
     from ergocover.control.first_order import FirstOrderStats, _Geometry
-    from ergocover.core.basis import FourierBasis
+    from ergocover.core.basis import SpectralBasis
     from ergocover.core.metric import ErgodicMetric
     from ergocover.geometry.obstacles import ObstacleSet
     from ergocover.geometry.shapes import ShapeSet
@@ -41,7 +41,7 @@ class CompiledSteps:
 
     if TYPE_CHECKING:  # what they read of the controller
         avoidance: AvoidanceOptions | None
-        basis: FourierBasis
+        basis: SpectralBasis
         blocks: bool
         dt: float
         kernel: str

@@ -23,7 +23,7 @@ from ergocover.control.safety.static import outside_walls, reflect_walls
 if TYPE_CHECKING:
     from ergocover.control.avoidance import AvoidanceOptions
     from ergocover.control.first_order import FirstOrderStats, _Geometry, _ShapeStep
-    from ergocover.core.basis import FourierBasis
+    from ergocover.core.basis import SpectralBasis
     from ergocover.geometry.obstacles import ObstacleSet
 
 FloatArray = NDArray[np.float64]
@@ -34,7 +34,7 @@ class FilterSteps:
 
     if TYPE_CHECKING:  # what they read of the controller
         avoidance: AvoidanceOptions | None
-        basis: FourierBasis
+        basis: SpectralBasis
         dt: float
         kernel: str
         obstacles: ObstacleSet | None

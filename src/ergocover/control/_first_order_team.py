@@ -30,7 +30,7 @@ from ergocover.core.errors import UnsafeStateWarning, user_stacklevel
 if TYPE_CHECKING:
     from ergocover.control.avoidance import AvoidanceOptions
     from ergocover.control.first_order import FirstOrderStats, _Geometry, _ShapeStep
-    from ergocover.core.basis import FourierBasis
+    from ergocover.core.basis import SpectralBasis
 
 FloatArray = NDArray[np.float64]
 
@@ -44,7 +44,7 @@ class TeamSteps:
 
     if TYPE_CHECKING:  # what they read of the controller
         avoidance: AvoidanceOptions | None
-        basis: FourierBasis
+        basis: SpectralBasis
         dt: float
         u_max: float
         kernel: str

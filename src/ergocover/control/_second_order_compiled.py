@@ -24,7 +24,7 @@ if TYPE_CHECKING:
     from ergocover.control.contract import TeamSize
     from ergocover.control.second_order import SecondOrderStats
     from ergocover.control.speed_scaling import SpeedScaling
-    from ergocover.core.basis import FourierBasis
+    from ergocover.core.basis import SpectralBasis
     from ergocover.core.metric import ErgodicMetric
     from ergocover.geometry.obstacles import ObstacleSet
     from ergocover.geometry.shapes import ShapeSet
@@ -45,7 +45,7 @@ class CompiledSteps:
     if TYPE_CHECKING:  # what they read of the controller
         avoidance: bool
         agent_keepout: float
-        basis: FourierBasis
+        basis: SpectralBasis
         blocks: bool
         damping: float
         dt: float

@@ -32,7 +32,7 @@ from ergocover.core.errors import UnsafeStateError, UnsafeStateWarning, user_sta
 
 if TYPE_CHECKING:
     from ergocover.control.second_order import SecondOrderStats
-    from ergocover.core.basis import FourierBasis
+    from ergocover.core.basis import SpectralBasis
     from ergocover.geometry.obstacles import ObstacleSet
     from ergocover.geometry.shapes import ShapeSet
 
@@ -51,7 +51,7 @@ class ShapeBraking:
         agent_band: float
         agent_keepout: float
         avoidance: bool
-        basis: FourierBasis
+        basis: SpectralBasis
         dt: float
         epsilon: float
         f_max: float

@@ -34,7 +34,7 @@ if TYPE_CHECKING:
     from ergocover.control.contract import Observation
     from ergocover.control.second_order import SecondOrderStats, _World
     from ergocover.control.speed_scaling import SpeedScaling
-    from ergocover.core.basis import FourierBasis
+    from ergocover.core.basis import SpectralBasis
     from ergocover.geometry.obstacles import ObstacleSet
     from ergocover.geometry.shapes import ShapeSet
 
@@ -47,7 +47,7 @@ class TeamSteps:
     if TYPE_CHECKING:  # what they read of the controller
         avoidance: bool
         agent_keepout: float
-        basis: FourierBasis
+        basis: SpectralBasis
         dt: float
         f_max: float
         on_unsafe: str

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ergocover.control.blocks import check_block_stepper
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import SpectralBasis
 from ergocover.core.errors import (
     ArgumentError,
     ErgocoverError,
@@ -645,7 +645,7 @@ class Controller(Protocol):
         ...
 
     @property
-    def basis(self) -> FourierBasis:
+    def basis(self) -> SpectralBasis:
         """The Fourier basis (its domain is the workspace)."""
         ...
 

@@ -56,7 +56,7 @@ from ergocover.control.safety.team import (
 )
 from ergocover.core._linalg import count_true, dot_last
 from ergocover.core._tolerances import PAIR_INFLATE, PREFILTER_SLACK
-from ergocover.core.basis import FourierBasis, StepWorkspace
+from ergocover.core.basis import FourierBasis, SpectralBasis
 from ergocover.core.errors import (
     ConfigurationError,
     NonFiniteStateError,
@@ -72,6 +72,11 @@ from ergocover.geometry.shapes import ShapeSet
 FloatArray = NDArray[np.float64]
 
 # Step kernels of FirstOrderController.
+#: Why the compiled kernel refuses a free-space basis.
+FREE_SPACE_KERNEL = (
+    "the 'numba' step kernel knows the cosine basis of the box only; use the 'numpy' kernel "
+    "(simulation.engine: numpy) with basis.kind: free-space"
+)
 KERNELS = ("numpy", "numba")
 # Up to this many agents the inter-agent pairs are found densely (N x N); above, by a cell grid.
 _DENSE_AGENTS = 48
@@ -124,10 +129,10 @@ class _Geometry:
 class _Buffers:
     """Per-agent-count buffers of the numpy step."""
 
-    def __init__(self, basis: FourierBasis, geo: _Geometry, n_agents: int, dense: bool) -> None:
+    def __init__(self, basis: SpectralBasis, geo: _Geometry, n_agents: int, dense: bool) -> None:
         m_static = geo.m_static
         self.n_agents = n_agents
-        self.spectral = StepWorkspace(basis, n_agents)
+        self.spectral = basis.workspace(n_agents)
         self.s_k = np.empty(basis.shape)
         self.dense = dense
         if dense:
@@ -283,7 +288,7 @@ class FirstOrderController(TeamSteps, CompiledSteps, FilterSteps):
 
     order: ClassVar[int] = 1
 
-    basis: FourierBasis
+    basis: SpectralBasis
     mu: FloatArray
     u_max: float
     dt: float
@@ -359,6 +364,8 @@ class FirstOrderController(TeamSteps, CompiledSteps, FilterSteps):
         self.metric = ErgodicMetric(self.basis, self.mu)
         self._lam = np.ascontiguousarray(self.basis.lambdas)
         if self.kernel == "numba":
+            if not isinstance(self.basis, FourierBasis):
+                raise ConfigurationError(FREE_SPACE_KERNEL)
             _import_numba_kernel()  # a clear ConfigurationError if numba is not installed
 
     @property
@@ -398,7 +405,7 @@ class FirstOrderController(TeamSteps, CompiledSteps, FilterSteps):
         FloatArray
             ``B_j``, shape ``(N, n)``.
         """
-        tables = self.basis.tables(positions)
+        tables: Any = self.basis.tables(positions)  # the basis's own kind of tables
         return self.basis.contract_gradient(self.metric.weighted_S(), tables)
 
     @property

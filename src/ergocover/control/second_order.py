@@ -43,7 +43,7 @@ from ergocover.control.contract import (
     metric_state,
     reported_step,
 )
-from ergocover.control.first_order import KERNELS
+from ergocover.control.first_order import FREE_SPACE_KERNEL, KERNELS
 from ergocover.control.safety.braking import (
     brake_velocity,
     braking_distance,
@@ -55,7 +55,7 @@ from ergocover.control.safety.shapes import check_shapes
 from ergocover.control.safety.static import clip_to_bound
 from ergocover.control.speed_scaling import SpeedScaling, compute_s_star, scaled_field
 from ergocover.core._tolerances import MEASURED_BRAKE_SLACK
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import FourierBasis, SpectralBasis
 from ergocover.core.errors import (
     ConfigurationError,
     NonFiniteStateError,
@@ -259,7 +259,7 @@ class SecondOrderController(TeamSteps, CompiledSteps, ShapeBraking):
 
     order: ClassVar[int] = 2
 
-    basis: FourierBasis
+    basis: SpectralBasis
     mu: FloatArray
     f_max: float
     damping: float
@@ -332,6 +332,8 @@ class SecondOrderController(TeamSteps, CompiledSteps, ShapeBraking):
                     "the 'numba' step kernel knows circular obstacles only; use the 'numpy' "
                     "kernel (simulation.engine: numpy) with shaped obstacles or maps"
                 )
+            if not isinstance(self.basis, FourierBasis):
+                raise ConfigurationError(FREE_SPACE_KERNEL)
             _import_kernel()  # a clear ConfigurationError if numba is not installed
         cap = default_speed_cap(obs, self.f_max, self.dt, self.shapes, self.obstacle_max_speeds)
         if self.v_max is None:
@@ -798,7 +800,7 @@ class SecondOrderController(TeamSteps, CompiledSteps, ShapeBraking):
             if ovel is not None:
                 ovel = np.concatenate([ovel, np.zeros_like(parked)])
         keep_centers = centers if self.avoidance else centers[:0]
-        tables = self.basis.tables(x)
+        tables: Any = self.basis.tables(x)  # the basis's own kind of tables
         self.metric.accumulate(self.basis.sum_f(tables), x.shape[0], self.dt)
         b = self.basis.contract_gradient(self.metric.weighted_S(), tables)
         self.stats.steps += 1

@@ -7,6 +7,9 @@ domain
 basis
     The cosine basis ``f_k``, ``h_k`` and the weights ``Lambda_k`` (eq. 3-5), with the separable
     per-axis tables that make a step cost ``O(N n m)`` instead of ``O(N m^n)``.
+free_space
+    The Neumann eigenfunctions of the Laplacian on the free cells of a plan, a basis whose
+    gradient never points through a wall (``basis: {kind: free-space}``).
 metric
     The running sums ``S_k`` and ``phi(t)`` (eq. 2, 4, 8).
 densities

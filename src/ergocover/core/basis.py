@@ -29,6 +29,7 @@ calls per agent and axis by two, which is what dominates for hundreds of agents.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -146,6 +147,21 @@ class FourierBasis:
             Shape ``(m,) * n``; ``h_k^2 = prod_i L_i prod_{i: k_i != 0} 1/2``.
         """
         return 1.0 / _outer([self.axis_norm[i] for i in range(self.ndim)])
+
+    def workspace(self, n_agents: int) -> StepWorkspace:
+        """A :class:`StepWorkspace` for ``n_agents`` agents (the step's buffers).
+
+        Parameters
+        ----------
+        n_agents
+            ``N``.
+
+        Returns
+        -------
+        StepWorkspace
+            New buffers.
+        """
+        return StepWorkspace(self, n_agents)
 
     # ------------------------------------------------------------------ separable evaluation
     def tables(self, points: ArrayLike) -> AxisTables:
@@ -519,3 +535,14 @@ def _batched_outer(tables: list[FloatArray]) -> FloatArray:
     for t in tables[1:]:
         out = out[..., None] * t.reshape((t.shape[0],) + (1,) * (out.ndim - 1) + (t.shape[1],))
     return out
+
+
+if TYPE_CHECKING:
+    from ergocover.core.free_space import FreeSpaceBasis, FreeSpaceWorkspace
+
+#: Either spectral basis: the box's cosines or the free space's eigenfunctions. Both offer
+#: ``domain``, ``ndim``, ``shape``, ``size``, ``lambdas``, ``tables``/``sum_f``/
+#: ``contract_gradient``, ``evaluate``, ``gradient`` and ``workspace``.
+SpectralBasis = Union[FourierBasis, "FreeSpaceBasis"]
+#: The step buffers of either basis (``basis.workspace(n_agents)``).
+SpectralWorkspace = Union[StepWorkspace, "FreeSpaceWorkspace"]

@@ -20,7 +20,7 @@ import numpy as np
 import scipy.fft
 from numpy.typing import ArrayLike, NDArray
 
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import FourierBasis, SpectralBasis
 from ergocover.core.domain import Domain
 from ergocover.core.errors import DensityError
 
@@ -357,7 +357,7 @@ def mu_from_grid(values: ArrayLike, basis: FourierBasis) -> FloatArray:
 
 
 def mu_coefficients(
-    density: Density, basis: FourierBasis, resolution: int | Sequence[int] = 200
+    density: Density, basis: SpectralBasis, resolution: int | Sequence[int] = 200
 ) -> FloatArray:
     """``mu_k`` (eq. 5) of a density, sampled on a cell-centred grid.
 
@@ -393,5 +393,12 @@ def mu_coefficients(
     >>> round(float(mu_coefficients(gm, basis, resolution=64)[1, 0]), 4)
     0.9491
     """
+    from ergocover.core.free_space import FreeSpaceBasis
+
+    if isinstance(basis, FreeSpaceBasis):  # sampled at its own free cells
+        try:
+            return basis.coefficients(density.evaluate)
+        except ValueError as err:
+            raise DensityError(str(err)) from None
     res = (resolution,) * basis.ndim if isinstance(resolution, int) else tuple(resolution)
     return mu_from_grid(sample_grid(density, basis.domain, res), basis)

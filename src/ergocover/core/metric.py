@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import SpectralBasis
 
 FloatArray = NDArray[np.float64]
 
@@ -61,7 +61,7 @@ class ErgodicMetric:
     0.1789
     """
 
-    def __init__(self, basis: FourierBasis, mu: ArrayLike) -> None:
+    def __init__(self, basis: SpectralBasis, mu: ArrayLike) -> None:
         mu_arr = np.array(mu, dtype=float)
         if mu_arr.shape != basis.shape:
             raise ValueError(f"mu has shape {mu_arr.shape}, expected {basis.shape}")
@@ -269,7 +269,7 @@ def phi_value(
 
 
 def phi_from_trajectory(
-    basis: FourierBasis,
+    basis: SpectralBasis,
     mu: ArrayLike,
     positions: ArrayLike,
     dt: float,

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import SpectralBasis
 from ergocover.core.densities import Density, ObstacleMask, mu_coefficients
 from ergocover.geometry.obstacles import ObstacleSet
 from ergocover.geometry.shapes import ShapeSet
@@ -101,7 +101,7 @@ def masked_by_shapes(
 
 def masked_mu(
     density: Density,
-    basis: FourierBasis,
+    basis: SpectralBasis,
     obstacles: ObstacleSet | None = None,
     resolution: int = 200,
 ) -> FloatArray:

@@ -17,6 +17,8 @@ density_files, saved
 world, map_files
     The world beyond circles (shaped obstacles, the occupancy map and its frame); reading
     ROS ``map_server`` YAML with a PGM or PNG image, and ``.npy`` grids.
+free_space
+    A scenario's free-space basis: its free cells and the eigenpairs, cached on disk.
 methods
     Which controller runs a problem: ``ergodic`` (ours) or one of the peer methods.
 sweep, study

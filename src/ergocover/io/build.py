@@ -14,7 +14,7 @@ from ergocover.control.safety.braking import braking_distance, segment_safe
 from ergocover.control.safety.shapes import braking_clear
 from ergocover.control.second_order import SecondOrderController
 from ergocover.core._tolerances import PAIR_INFLATE
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import FourierBasis, SpectralBasis
 from ergocover.core.densities import (
     Boxes,
     Density,
@@ -43,6 +43,7 @@ from ergocover.geometry.obstacles import CircularObstacle, ObstacleSet
 from ergocover.geometry.shapes import ShapeSet
 from ergocover.io.checks import agent_step, wall_gap
 from ergocover.io.density_files import read_density_file
+from ergocover.io.free_space import free_cells, free_space_basis
 from ergocover.io.loading import dump_scenario
 from ergocover.io.schema import (
     BoxesSpec,
@@ -671,6 +672,36 @@ def resolved_scenario(s: Scenario, initial_positions: FloatArray) -> Scenario:
     return s.model_copy(update={"agents": agents, "simulation": sim})
 
 
+def _basis(
+    s: Scenario,
+    domain: Domain,
+    obstacles: ObstacleSet,
+    moving: NDArray[np.bool_],
+    world: World,
+    shape_moving: NDArray[np.bool_],
+    x0: FloatArray,
+) -> SpectralBasis:
+    """The scenario's basis: the box's cosines, or the free space's eigenfunctions (of the
+    free cells outside the static obstacles, reachable from the starts; cached on disk)."""
+    if s.basis.kind == "cosine":
+        return FourierBasis(domain, s.basis.modes)
+    keep = ~moving
+    static = ObstacleSet(
+        obstacles.centers[keep],
+        obstacles.radii[keep],
+        obstacles.margins[keep],
+        obstacles.bands[keep],
+        domain.ndim,
+    )
+    shapes = world.shapes.select(~shape_moving) if len(world.shapes) else None
+    cell = s.basis.cell_size(s.domain.lengths)
+    try:
+        free = free_cells(domain, cell, static, shapes)
+        return free_space_basis(domain, free, s.basis.modes, x0)
+    except ValueError as err:
+        raise ScenarioError(f"{s.name}: basis: {err}") from None
+
+
 def build_problem(s: Scenario) -> ScenarioProblem:
     """Build the basis, the target coefficients, the obstacles, the controller and dynamics.
 
@@ -687,7 +718,6 @@ def build_problem(s: Scenario) -> ScenarioProblem:
     user = s
     s = internal_scenario(user)  # a map's scenario runs in the domain's own frame
     domain = Domain(tuple(s.domain.lengths))
-    basis = FourierBasis(domain, s.basis.modes)
     circles = [i for i, o in enumerate(s.obstacles) if o.is_circle]
     obstacles = ObstacleSet.from_obstacles(
         [
@@ -716,18 +746,6 @@ def build_problem(s: Scenario) -> ScenarioProblem:
         density = masked_density(base_density, obstacles.centers[moving], obstacles.radii[moving])
     res = (s.target.resolution,) * domain.ndim
     _check_free_space(s, domain, obstacles, res, world.shapes)
-    _check_pincers(s, obstacles, motion, circles)
-    grid = sample_grid(density, domain, res)
-    if not np.any(grid > 0):
-        raise DensityError(
-            f"{s.name}: the target density is zero everywhere on the free space "
-            f"(sampled on a {s.target.resolution}-per-axis grid); give it positive weight "
-            "outside the obstacles"
-        )
-    try:
-        mu = mu_coefficients(density, basis, res)
-    except DensityError as err:
-        raise DensityError(f"{s.name}: target.density: {err}") from None
     if s.agents.positions is not None:
         x0 = np.asarray(s.agents.positions, dtype=float)
     else:
@@ -744,13 +762,28 @@ def build_problem(s: Scenario) -> ScenarioProblem:
             )
         except ScenarioError as err:
             raise ScenarioError(f"{s.name}: agents.count: {err}") from None
+    basis = _basis(s, domain, obstacles, moving, world, shape_moving, x0)
+    _check_pincers(s, obstacles, motion, circles)
+    grid = sample_grid(density, domain, res)
+    if not np.any(grid > 0):
+        raise DensityError(
+            f"{s.name}: the target density is zero everywhere on the free space "
+            f"(sampled on a {s.target.resolution}-per-axis grid); give it positive weight "
+            "outside the obstacles"
+        )
+    try:
+        mu = mu_coefficients(density, basis, res)
+    except DensityError as err:
+        raise DensityError(f"{s.name}: target.density: {err}") from None
     avoidance = None
     if s.avoidance.enabled:
         avoidance = s.avoidance.options()
     v0 = None
     controller: FirstOrderController | SecondOrderController
     dynamics: SingleIntegrator | DoubleIntegrator
-    kernel, notice = resolve_engine(s.simulation.engine, shaped=len(world.shapes) > 0)
+    kernel, notice = resolve_engine(
+        s.simulation.engine, shaped=len(world.shapes) > 0 or s.basis.kind == "free-space"
+    )
     if s.agents.dynamics == "second-order":
         ag = s.agents
         controller = SecondOrderController(

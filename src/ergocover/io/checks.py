@@ -188,7 +188,7 @@ def _shape_problems(s: Scenario, origin: FloatArray | None = None) -> list[str]:
             f"simulation: duration/dt = {steps} steps is above the cap of {MAX_STEPS}; "
             "set simulation.force: true if you mean it"
         )
-    if s.basis.modes**n > MAX_MODES:
+    if s.basis.kind == "cosine" and s.basis.modes**n > MAX_MODES:
         problems.append(
             f"basis.modes = {s.basis.modes} gives {s.basis.modes**n} modes in {n}-D, above the "
             f"cap of {MAX_MODES}; use fewer modes per axis"
@@ -198,7 +198,7 @@ def _shape_problems(s: Scenario, origin: FloatArray | None = None) -> list[str]:
             f"target.resolution = {s.target.resolution} gives {s.target.resolution**n} grid "
             f"cells in {n}-D, above the cap of {MAX_GRID}; use a coarser grid"
         )
-    if s.target.resolution < s.basis.modes:
+    if s.basis.kind == "cosine" and s.target.resolution < s.basis.modes:
         problems.append(
             f"target.resolution {s.target.resolution} must be >= basis.modes {s.basis.modes}"
         )

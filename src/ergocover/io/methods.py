@@ -12,6 +12,8 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
+
 from ergocover.control.contract import Controller
 from ergocover.control.dynamics import SingleIntegrator
 from ergocover.control.peers.hedac import HedacController
@@ -19,6 +21,7 @@ from ergocover.control.peers.lawnmower import LawnmowerController
 from ergocover.control.peers.mezic2011 import Mezic2011Controller
 from ergocover.control.peers.random_walk import RandomWalkController
 from ergocover.core.errors import ConfigurationError
+from ergocover.core.free_space import FreeSpaceBasis
 from ergocover.io.schema import METHOD_NAMES
 from ergocover.sim.problem import Problem
 
@@ -129,7 +132,11 @@ def make_controller(
             f"its options are {', '.join(allowed) or 'none'}"
         )
     if method == "hedac":
-        opts.setdefault("target_grid", problem.density_grid)
+        if isinstance(problem.basis, FreeSpaceBasis):  # the density at the basis's own cells
+            cells = problem.basis.cell_centres()
+            opts.setdefault("target_grid", np.asarray(problem.density.evaluate(cells)))
+        else:
+            opts.setdefault("target_grid", problem.density_grid)
         if sensor_radius is not None:
             opts.setdefault("sigma", 0.5 * sensor_radius)
     elif method == "lawnmower" and sensor_radius is not None:

@@ -12,6 +12,7 @@ Every model forbids unknown keys, NaN and infinities, and is frozen. Numbers nev
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -279,15 +280,62 @@ class DomainSpec(_Model):
 
 
 class BasisSpec(_Model):
-    """The Fourier basis (eq. 3-5).
+    """The spectral basis: the box's cosines (eq. 3-5) or the free space's eigenfunctions.
 
     Parameters
     ----------
+    kind
+        ``"cosine"``, the paper's basis on the bounding box, or ``"free-space"``, the Neumann
+        eigenfunctions of the Laplacian on the free space
+        (:class:`~ergocover.core.free_space.FreeSpaceBasis`), whose gradient never points
+        through a wall (floor plans, non-convex obstacles).
     modes
-        Wave numbers per axis, ``k_i = 0 .. modes - 1``.
+        Cosine: wave numbers per axis, ``k_i = 0 .. modes - 1`` (default 50). Free space: the
+        number of eigenfunctions (default 200).
+    cell
+        Free space: the grid's cell size in the domain's units (default: the longest side
+        over 150 in 2-D, over 40 in 3-D). Cosine: not used.
     """
 
-    modes: Int = Field(50, ge=2, le=512, description="wave numbers per axis, k_i = 0..modes-1")
+    kind: Literal["cosine", "free-space"] = Field(
+        "cosine", description="cosine (the box) or free-space (Neumann eigenfunctions)"
+    )
+    modes: Int = Field(
+        50, ge=2, le=4096, description="cosine: per axis (<= 512); free-space: in all"
+    )
+    cell: Float | None = Field(None, gt=0, description="free-space: the grid's cell size")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_modes(cls, data: Any) -> Any:
+        if isinstance(data, dict) and data.get("kind") == "free-space" and "modes" not in data:
+            return {**data, "modes": 200}
+        return data
+
+    @model_validator(mode="after")
+    def _check_kind(self) -> BasisSpec:
+        if self.kind == "cosine" and self.modes > 512:
+            raise ValueError(f"modes per axis of the cosine basis must be <= 512, got {self.modes}")
+        if self.kind == "cosine" and self.cell is not None:
+            raise ValueError("basis.cell is the free-space basis's grid; kind is cosine")
+        return self
+
+    def cell_size(self, lengths: Sequence[float]) -> float:
+        """The free-space grid's cell size for a box of sides ``lengths``.
+
+        Parameters
+        ----------
+        lengths
+            The domain's sides.
+
+        Returns
+        -------
+        float
+            ``cell``, or its default.
+        """
+        if self.cell is not None:
+            return float(self.cell)
+        return float(max(lengths)) / (150.0 if len(lengths) == 2 else 40.0)
 
 
 class StaticMotionSpec(_Model):

@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ergocover.control.contract import Controller
 from ergocover.control.dynamics import Dynamics
-from ergocover.core.basis import FourierBasis
+from ergocover.core.basis import SpectralBasis
 from ergocover.core.densities import Density
 from ergocover.core.domain import Domain
 from ergocover.core.errors import ConfigurationError
@@ -146,7 +146,7 @@ class Problem:
 
     config: SimConfig
     domain: Domain
-    basis: FourierBasis
+    basis: SpectralBasis
     density: Density
     density_grid: FloatArray
     mu: FloatArray

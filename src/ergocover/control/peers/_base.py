@@ -52,7 +52,7 @@ from ergocover.control.safety.moving import filter_step_moving
 from ergocover.control.safety.shapes import escape_tangent, shape_filter
 from ergocover.control.safety.static import clip_to_bound, filter_velocities, reach_squared
 from ergocover.control.safety.team import TeamFilterResult, first_order_team_filter
-from ergocover.core.basis import FourierBasis, StepWorkspace
+from ergocover.core.basis import SpectralBasis, SpectralWorkspace
 from ergocover.core.errors import ConfigurationError, NonFiniteStateError
 from ergocover.core.metric import ErgodicMetric
 from ergocover.geometry.obstacles import ObstacleSet
@@ -82,7 +82,7 @@ class StepContext:
 
     positions: FloatArray
     centers: FloatArray
-    tables: StepWorkspace
+    tables: SpectralWorkspace
     world: ShapeView | None = None
 
 
@@ -134,7 +134,7 @@ class PeerController:
     order: ClassVar[int] = 1
     method: ClassVar[str] = "peer"
 
-    basis: FourierBasis
+    basis: SpectralBasis
     mu: FloatArray
     u_max: float
     dt: float
@@ -144,7 +144,7 @@ class PeerController:
     agent_keepout: float = 0.0
     shapes: ShapeSet | None = None
     escaping: NDArray[np.bool_] | None = field(default=None, init=False, repr=False)
-    _spec: StepWorkspace | None = field(default=None, init=False, repr=False, compare=False)
+    _spec: SpectralWorkspace | None = field(default=None, init=False, repr=False, compare=False)
     _reach: FloatArray = field(init=False, repr=False, compare=False)
     _team: TeamSize = field(default_factory=TeamSize, init=False, repr=False, compare=False)
 
@@ -450,10 +450,10 @@ class PeerController:
         self.stats.escapes += int(idx.size)
         return u
 
-    def _workspace(self, n_agents: int) -> StepWorkspace:
+    def _workspace(self, n_agents: int) -> SpectralWorkspace:
         spec = self._spec
         if spec is None or spec.n_agents != n_agents:
-            spec = self._spec = StepWorkspace(self.basis, n_agents)
+            spec = self._spec = self.basis.workspace(n_agents)
         return spec
 
     def _obstacle_filter(

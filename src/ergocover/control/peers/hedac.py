@@ -18,9 +18,13 @@ missing. Our reading of the method (the stationary, Helmholtz form of the paper'
 * every agent moves at full speed along ``grad u / |grad u|`` (the paper's kinematic agents).
 
 Obstacles: the paper solves on the free space with Neumann conditions on the obstacle
-boundaries (finite elements). On the box we approximate that by masking the source in the
-keep-out balls and putting a small *sink* there (``-sink`` times the mean source of the free
-cells), which bends ``grad u`` away from the obstacles; the common safety filter of
+boundaries (finite elements). With a free-space basis (``basis: {kind: free-space}``,
+:class:`~ergocover.core.free_space.FreeSpaceBasis`) this is what happens: the grid is the
+basis's free cells, the basis's functions have no flux through any wall or obstacle, and the
+solve is ``u_k = s_k / (alpha + beta lambda_k)`` in it. On the box's cosine basis we
+approximate it by masking the source in the keep-out balls and putting a small *sink* there
+(``-sink`` times the mean source of the free cells), which bends ``grad u`` away from the
+obstacles. In both, the common safety filter of
 :class:`~ergocover.control.peers._base.PeerController` guarantees that no step enters one.
 """
 
@@ -36,6 +40,7 @@ from numpy.typing import NDArray
 from ergocover.control.peers._base import FloatArray, PeerController, StepContext
 from ergocover.core.basis import FourierBasis
 from ergocover.core.errors import ConfigurationError
+from ergocover.core.free_space import FreeSpaceBasis
 
 # |grad u| below this (relative to its largest value in the step) has no direction.
 _FLAT = 1e-14
@@ -300,10 +305,24 @@ class HedacController(PeerController):
                 f"hedac: solve_every must be an integer >= 1, got {self.solve_every}"
             )
         basis = self.basis
-        if self.target_grid is None:
+        if isinstance(basis, FreeSpaceBasis):
+            self._grid: _BoxGrid | _FreeGrid = _FreeGrid(basis)
+            if self.target_grid is None:
+                grid = np.maximum(self._grid.to_grid(self.mu), 0.0)
+            else:
+                grid = np.asarray(self.target_grid, dtype=float).reshape(-1)
+                if grid.size != self._grid.points.shape[0]:
+                    raise ConfigurationError(
+                        f"hedac: with a free-space basis the target is given at its "
+                        f"{self._grid.points.shape[0]} free cells, got {grid.size} values"
+                    )
+                if not np.all(np.isfinite(grid)) or np.any(grid < 0):
+                    raise ConfigurationError("hedac: the target grid must be finite and >= 0")
+        elif self.target_grid is None:
             cells = self.resolution or (100 if basis.ndim == 2 else 32)
             res = (max(int(cells), basis.modes),) * basis.ndim
-            grid = np.maximum(coefficients_to_grid(self.mu, basis, res), 0.0)
+            self._grid = _BoxGrid(basis, res)
+            grid = np.maximum(self._grid.to_grid(self.mu), 0.0)
         else:
             grid = np.asarray(self.target_grid, dtype=float)
             if grid.ndim != basis.ndim or any(g < basis.modes for g in grid.shape):
@@ -313,20 +332,18 @@ class HedacController(PeerController):
                 )
             if not np.all(np.isfinite(grid)) or np.any(grid < 0):
                 raise ConfigurationError("hedac: the target grid must be finite and >= 0")
+            self._grid = _BoxGrid(basis, grid.shape)
         self._shape = grid.shape
-        self._cell = basis.domain.volume / grid.size
+        self._cell = self._grid.cell
         mass = grid.sum() * self._cell
         if not mass > 0:
             raise ConfigurationError("hedac: the target density is zero everywhere")
         self._m = grid / mass
-        axes = basis.domain.cell_centres(self._shape)
-        mesh = np.meshgrid(*axes, indexing="ij")
-        self._points = np.stack([g.ravel() for g in mesh], axis=1)
-        wsq = wavenumber_squares(basis)
+        self._points = self._grid.points
+        wsq = self._grid.wsq
         self._footprint = np.exp(-0.5 * self.sigma**2 * wsq)
         self._inverse = 1.0 / ((self.alpha + self.beta * wsq) * basis.lambdas)
         self._blocked_for = None
-        self._synth, self._anal = axis_matrices(basis, self._shape)
         self._blocked = np.zeros(self._shape, dtype=bool)
 
     # ------------------------------------------------------------------ the law
@@ -340,9 +357,9 @@ class HedacController(PeerController):
         """
         m = self.metric
         if m.agent_time <= 0:
-            return np.full(self._shape, 1.0 / self.basis.domain.volume)
+            return np.full(self._shape, 1.0 / (self._cell * self._m.size))
         c_k = self._footprint * m.trajectory_sum / m.agent_time
-        return apply_axes(c_k, self._synth)
+        return self._grid.to_grid(c_k)
 
     def source_grid(self, centers: FloatArray) -> FloatArray:
         """The normalised source ``s`` on the grid, with the sink in the keep-out balls.
@@ -384,8 +401,8 @@ class HedacController(PeerController):
         numpy.ndarray
             ``u_k``, ``basis.shape``.
         """
-        s_k = apply_axes(self.source_grid(centers), self._anal)
-        return helmholtz_coefficients(s_k, self.basis, self.alpha, float(self.beta or 0.0))
+        s_k = self._grid.to_coefficients(self.source_grid(centers))
+        return np.asarray(s_k / (self.alpha + float(self.beta or 0.0) * self._grid.wsq))
 
     def propose(self, ctx: StepContext) -> FloatArray:
         """Full speed along ``grad u``; the previous heading where ``u`` is flat.
@@ -404,7 +421,7 @@ class HedacController(PeerController):
         """
         x, centers, spec = ctx.positions, ctx.centers, ctx.tables
         if self._u_hat is None or (self.stats.steps - 1) % self.solve_every == 0:
-            s_k = apply_axes(self.source_grid(centers), self._anal)
+            s_k = self._grid.to_coefficients(self.source_grid(centers))
             # spec.gradient contracts Lambda_k * a_k: pass u_k / Lambda_k
             self._u_hat = s_k * self._inverse
             self._solves += 1
@@ -481,3 +498,47 @@ class HedacController(PeerController):
         self._blocked = blocked
         self._blocked_for = np.array(centers, copy=True)
         return blocked
+
+
+class _BoxGrid:
+    """HEDAC's grid on the box: cell centres of a regular grid, the cosine series by per-axis
+    matrices (:func:`axis_matrices`) and ``|omega_k|^2``."""
+
+    def __init__(self, basis: FourierBasis, shape: tuple[int, ...]) -> None:
+        self.cell = basis.domain.volume / float(np.prod(shape))
+        axes = basis.domain.cell_centres(shape)
+        mesh = np.meshgrid(*axes, indexing="ij")
+        self.points = np.stack([g.ravel() for g in mesh], axis=1)
+        self.wsq = wavenumber_squares(basis)
+        self._synth, self._anal = axis_matrices(basis, shape)
+
+    def to_grid(self, coeffs: FloatArray) -> FloatArray:
+        """The series of ``coeffs`` at the cell centres."""
+        return apply_axes(coeffs, self._synth)
+
+    def to_coefficients(self, values: FloatArray) -> FloatArray:
+        """The coefficients of grid values (the midpoint rule)."""
+        return apply_axes(values, self._anal)
+
+
+class _FreeGrid:
+    """HEDAC's grid on the free space, as its authors solve it: the free-space basis's own
+    cells, where the Helmholtz equation with Neumann walls and obstacles is diagonal in the
+    basis (``-Laplacian f_k = lambda_k f_k``, no flux through any wall), so the solve is
+    ``u_k = s_k / (alpha + beta lambda_k)`` and the footprint's smoothing
+    ``exp(-sigma^2 lambda_k / 2)`` is the heat kernel of the free space."""
+
+    def __init__(self, basis: FreeSpaceBasis) -> None:
+        self.cell = float(np.prod(basis.h))
+        self.points = basis.cell_centres()
+        self.wsq = np.asarray(basis.eigenvalues)
+        self._synth = basis.vectors / np.sqrt(self.cell)  # f_k at the free cells
+        self._anal = np.ascontiguousarray(self._synth.T * self.cell)
+
+    def to_grid(self, coeffs: FloatArray) -> FloatArray:
+        """``sum_k c_k f_k`` at the free cells ``(F,)``."""
+        return np.asarray(self._synth @ coeffs.reshape(-1))
+
+    def to_coefficients(self, values: FloatArray) -> FloatArray:
+        """``int_F v f_k``, ``(K,)``, from values at the free cells (the midpoint rule)."""
+        return np.asarray(self._anal @ values.reshape(-1))
