@@ -74,9 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cosine-modes", type=int, default=50, help="cosine modes per axis")
     ap.add_argument("--cell", type=float, default=0.0, help="free-space cell (0: default)")
     args = ap.parse_args(argv)
-    rows = [
-        _row(m, k, args) for m in args.methods.split(",") for k in ("cosine", "free-space")
-    ]
+    rows = [_row(m, k, args) for m in args.methods.split(",") for k in ("cosine", "free-space")]
     keys = list(rows[0])
     print(" | ".join(keys))
     for r in rows:
