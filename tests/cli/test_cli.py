@@ -718,3 +718,12 @@ def test_run_says_its_engine_and_takes_record_every(tmp_path: Path) -> None:
     r = cli("run", "paper-fig3", "--out", "c", "--record-every", "fast", *short)
     assert r.returncode == 2 and "simulation.record_every" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_the_floor_plan_command_writes_a_map(tmp_path: Path) -> None:
+    r = run_cli("floor-plan", "3", "--out", "maps/p.yaml", "--size", "12", "9", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "maps" / "p.yaml").is_file() and (tmp_path / "maps" / "p.pgm").is_file()
+    assert "rooms" in r.stdout
+    bad = run_cli("floor-plan", "3", "--door", "2", "1", cwd=tmp_path)
+    assert bad.returncode == 2 and "lo <= hi" in bad.stderr and "Traceback" not in bad.stderr

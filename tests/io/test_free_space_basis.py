@@ -125,7 +125,7 @@ def test_free_cells_of_circles() -> None:
     )
     free = free_cells(domain, 0.01, obs, None)
     assert free.shape == (100, 100)
-    assert (~free).sum() * 1e-4 == pytest.approx(np.pi * 0.04, rel=0.02)
+    assert (~free).sum() * 1e-4 == pytest.approx(np.pi * 0.21**2, rel=0.02)  # the keep-out ball
 
 
 @pytest.mark.parametrize(

@@ -169,13 +169,7 @@ def test_every_method_is_safe_on_every_kind_of_world(
         assert problem.shapes is not None and not len(problem.obstacles)
     if world == "moving":
         assert problem.moving and problem.shapes is not None
-    res = simulate(problem)
-    assert res.summary.complete
-    check_recorded_safety(res, problem, s.avoidance.team_keepout)
-    # and the engine's own counters agree
-    for key in ("samples_inside_obstacles", "samples_outside_domain"):
-        assert res.summary[key] == 0, key
-    assert res.summary.samples_below_agent_keepout == 0
+    _run_and_check(problem, s.avoidance.team_keepout)
 
 
 @pytest.mark.parametrize("world", WORLDS)
@@ -190,9 +184,14 @@ def test_every_method_is_safe_with_the_free_space_basis(
     s = scenario_from_dict(data)
     problem = build_problem(s)
     assert type(problem.basis).__name__ == "FreeSpaceBasis"
+    _run_and_check(problem, s.avoidance.team_keepout)
+
+
+def _run_and_check(problem: Problem, keepout: float) -> None:
+    """Run ``problem`` and check its records, then the engine's own counters agree."""
     res = simulate(problem)
     assert res.summary.complete
-    check_recorded_safety(res, problem, s.avoidance.team_keepout)
+    check_recorded_safety(res, problem, keepout)
     for key in ("samples_inside_obstacles", "samples_outside_domain"):
         assert res.summary[key] == 0, key
     assert res.summary.samples_below_agent_keepout == 0

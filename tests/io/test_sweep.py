@@ -303,3 +303,30 @@ def test_notes_say_when_seeds_change_nothing_and_when_a_world_replaces_the_base(
         "note: world replaces the base scenario's 4 obstacles and its agent starts with those "
         "of each random world"
     ]
+
+
+def test_floor_plan_worlds_give_each_world_its_plan() -> None:
+    spec, base = load_sweep("floorplans-50")
+    pts = expand(spec, base, validate=False)
+    assert len(pts) == 50 * 4 * 2
+    seeds = {p.params["world"]: p.scenario["map"]["floor_plan"]["seed"] for p in pts}
+    assert len(set(seeds.values())) == 50  # one plan per world, the same for all its runs
+    for p in pts:
+        assert p.scenario["map"]["floor_plan"]["seed"] == seeds[p.params["world"]]
+        assert p.scenario["map"]["margin"] == 0.1  # the base map's margins kept
+        assert "positions" not in p.scenario["agents"] and p.scenario["agents"]["count"] == 6
+        assert "domain" not in p.scenario
+    kinds = {(p.method, p.scenario["basis"]["kind"]) for p in pts}
+    assert len(kinds) == 8
+    again = expand(spec, base, validate=False)
+    assert [p.run_id for p in again] == [p.run_id for p in pts]  # reproducible
+    small = sweep_from_dict(
+        {
+            "base": str(base / "bases" / "floorplan.yaml") if base else "",
+            "set": {"simulation.duration": 0.1},
+            "world": {"kind": "floor-plan", "count": 2, "plan": {"size": [10.0, 8.0]}},
+        },
+        "small",
+    )
+    checked = expand(small, base)  # validated: the plans build as maps
+    assert len(checked) == 2

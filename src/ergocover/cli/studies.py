@@ -273,3 +273,60 @@ def view(
     if radius is not None and not radius > 0:
         _fail(f"--radius must be > 0, got {radius}")
     typer.echo(str(_guard(lambda: write_view(folder, out, radius, run))))
+
+
+@app.command("floor-plan")
+def floor_plan_command(
+    seed: Annotated[int, typer.Argument(help="Seeds the plan: the same seed, the same plan.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="The map YAML to write.")] = Path(
+        "plan.yaml"
+    ),
+    size: Annotated[tuple[float, float], typer.Option(help="Width and height (metres).")] = (
+        20.0,
+        15.0,
+    ),
+    resolution: Annotated[float, typer.Option(help="Cell size (metres).")] = 0.05,
+    room_min: Annotated[float, typer.Option(help="Smallest side of a room.")] = 3.0,
+    door: Annotated[tuple[float, float], typer.Option(help="Door widths, lo hi.")] = (1.0, 1.4),
+) -> None:
+    """Write a random floor plan as a ROS map_server map (YAML + PGM).\f
+
+    Rooms by recursive division, one door per dividing wall, desks and pillars
+    (:func:`~ergocover.geometry.floor_plans.floor_plan`); use it as ``map: {path: plan.yaml}``
+    or give the same parameters inline as ``map: {floor_plan: {seed: ...}}``.
+
+    Parameters
+    ----------
+    seed
+        The plan's seed.
+    out
+        The YAML file (its image is the same name with ``.pgm``).
+    size
+        ``width height``.
+    resolution
+        Cell size.
+    room_min
+        Smallest room side.
+    door
+        Door widths ``lo hi``.
+    """
+    from ergocover.geometry.floor_plans import floor_plan
+    from ergocover.io.map_files import write_map
+
+    if seed < 0:
+        _fail(f"floor-plan: the seed must be >= 0, got {seed}")
+    try:
+        plan = floor_plan(seed, size[0], size[1], resolution, room_min=room_min, door=door)
+    except ValueError as err:
+        _fail(str(err))
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        _fail(f"floor-plan: --out must be a .yaml file, got {out}")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_map(out, plan.occupied, plan.resolution)
+    except OSError as err:
+        _fail(f"floor-plan: cannot write {out}: {err.strerror or err}")
+    typer.echo(
+        f"{out} (+ {out.with_suffix('.pgm').name}): {size[0]:g} x {size[1]:g} m, "
+        f"{len(plan.rooms)} rooms, {len(plan.doors)} doors"
+    )

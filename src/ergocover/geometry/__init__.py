@@ -17,6 +17,8 @@ shapes
     outward normal, curvature and segment contact.
 maps
     Occupancy-grid maps as obstacles: ROS ``map_server`` semantics and a signed distance field.
+floor_plans
+    Random floor plans (rooms by recursive division, doors, desks, pillars) as occupancy grids.
 shape_fields
     Panagou's field (eq. 22-23) around an obstacle of any shape, on its outward normal.
 

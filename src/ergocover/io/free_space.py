@@ -1,10 +1,11 @@
 """The free-space basis of a scenario: its grid of free cells, built once and cached on disk.
 
-:class:`~ergocover.core.free_space.FreeSpaceBasis` needs the free cells of the world (outside
-every static circle, shape and map wall) and an eigen-solve that takes seconds on a floor plan.
-:func:`free_space_basis` builds the mask (:func:`free_cells`) and keeps the eigenpairs in a
-cache keyed by the hash of the mask, the box and the number of modes, so a second run of the
-same plan loads them in well under a second. The cache lives in ``$ERGOCOVER_CACHE_DIR``, else
+:class:`~ergocover.core.free_space.FreeSpaceBasis` needs the free cells of the world and an
+eigen-solve that takes seconds on a floor plan. :func:`free_space_basis` builds the mask
+(:func:`free_cells`: the cells outside every keep-out, where the agents' centres can go, so
+that no deficit builds up in a margin nobody may enter) and keeps the eigenpairs in a cache
+keyed by the hash of the mask, the box and the number of modes, so a second run of the same
+plan loads them in well under a second. The cache lives in ``$ERGOCOVER_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/ergocover``, else ``~/.cache/ergocover``; files are written atomically, and a
 damaged or foreign one is rebuilt, never trusted.
 """
@@ -48,7 +49,8 @@ def cache_dir() -> Path:
 def free_cells(
     domain: Domain, cell: float, obstacles: ObstacleSet, shapes: ShapeSet | None
 ) -> NDArray[np.bool_]:
-    """The cells of a grid of about ``cell`` whose centre is outside every obstacle.
+    """The cells of a grid of about ``cell`` whose centre an agent may reach: outside every
+    obstacle's keep-out (its margin included), the space the agents' centres can cover.
 
     Parameters
     ----------
@@ -57,9 +59,11 @@ def free_cells(
     cell
         The cell size.
     obstacles
-        The static circles (spheres); a cell is blocked if its centre is inside one.
+        The static circles (spheres); a cell is blocked if its centre is inside one's
+        keep-out ball (radius plus margin).
     shapes
-        The static shapes and map walls, or ``None``.
+        The static shapes and map walls, or ``None``; a cell is blocked within a shape's
+        margin.
 
     Returns
     -------
@@ -74,12 +78,12 @@ def free_cells(
         )
     pts = cell_centres(domain, shape)
     free = np.ones(pts.shape[0], dtype=bool)
-    for c, r in zip(obstacles.centers, obstacles.radii):
+    for c, r in zip(obstacles.centers, obstacles.keepout):
         free &= np.einsum("pi,pi->p", pts - c, pts - c) >= r * r
     if shapes is not None and len(shapes):
         for i in range(0, pts.shape[0], 65536):  # bounded temporaries
             d, _ = shapes.distance_normal(pts[i : i + 65536])
-            free[i : i + 65536] &= np.all(d >= 0.0, axis=1)
+            free[i : i + 65536] &= np.all(d >= shapes.margins[None], axis=1)
     return free.reshape(shape)
 
 

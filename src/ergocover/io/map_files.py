@@ -20,6 +20,7 @@ probabilities in ``[0, 1]``. The pixels become cells exactly as ``map_server`` r
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Any
 
@@ -298,3 +299,58 @@ def load_map(
         return OccupancyGrid(cells, res, np.asarray(org_f[:2]))
     except ShapeError as err:
         raise ScenarioError(f"map file {p}: {err}") from None
+
+
+def write_map(
+    path: str | Path, occupied: ArrayLike, resolution: float, origin: ArrayLike = (0.0, 0.0)
+) -> Path:
+    """Write an ``[ix, iy]`` grid as a ROS ``map_server`` map: ``path`` (YAML) and its PGM.
+
+    Occupied cells are black (0), free ones white (254), as ``map_saver`` writes them; the
+    YAML says ``negate: 0``, ``occupied_thresh: 0.65``, ``free_thresh: 0.196``, so
+    :func:`load_map` (and ``map_server``) read the same grid back. Both files are written
+    atomically.
+
+    Parameters
+    ----------
+    path
+        The ``.yaml`` file; the image is the same name with ``.pgm``.
+    occupied
+        ``(nx, ny)`` booleans, ``[ix, iy]`` with ``iy`` up.
+    resolution
+        Cell size (metres).
+    origin
+        Map-frame position of the lower-left corner.
+
+    Returns
+    -------
+    pathlib.Path
+        The YAML written.
+    """
+    occ = np.asarray(occupied, dtype=bool)
+    if occ.ndim != 2:
+        raise ValueError(f"a map grid must be 2-D, got shape {occ.shape}")
+    yaml_path = Path(path)
+    image = yaml_path.with_suffix(".pgm")
+    pixels = np.where(occ.T[::-1], 0, 254)  # rows top (largest y) to bottom
+    ox, oy = (float(v) for v in np.asarray(origin, dtype=float)[:2])
+    text = (
+        f"image: {image.name}\n"
+        f"resolution: {float(resolution)!r}\n"
+        f"origin: [{ox!r}, {oy!r}, 0.0]\n"
+        "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n"
+    )
+    _atomic(image, lambda tmp: write_pgm(tmp, pixels))
+    _atomic(yaml_path, lambda tmp: tmp.write_text(text))
+    return yaml_path
+
+
+def _atomic(target: Path, write: Any) -> None:
+    """``write(tmp)`` then rename ``tmp`` over ``target``."""
+    tmp = target.with_name(f".{target.name}.tmp")
+    try:
+        write(tmp)
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

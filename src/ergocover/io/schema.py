@@ -582,6 +582,40 @@ class ObstacleSpec(_Model):
         return float(np.linalg.norm(v - np.asarray(self.ref_center), axis=1).max())
 
 
+class FloorPlanSpec(_Model):
+    """A random floor plan (:func:`~ergocover.geometry.floor_plans.floor_plan`) as the map.
+
+    Parameters
+    ----------
+    seed
+        Seeds the plan: the same seed, the same plan.
+    size
+        ``[width, height]`` of the plan, metres.
+    resolution
+        Cell size of its grid.
+    wall
+        Wall thickness.
+    room_min
+        Smallest side of a room.
+    door
+        ``[lo, hi]`` door widths (one door per dividing wall).
+    desks, pillars
+        ``[lo, hi]`` counts per room.
+    clear
+        Free space kept around desks and pillars and in front of doors.
+    """
+
+    seed: Int = Field(0, ge=0)
+    size: list[Float] = Field(default_factory=lambda: [20.0, 15.0], min_length=2, max_length=2)
+    resolution: Float = Field(0.05, gt=0.0)
+    wall: Float = Field(0.1, gt=0.0)
+    room_min: Float = Field(3.0, gt=0.0)
+    door: list[Float] = Field(default_factory=lambda: [1.0, 1.4], min_length=2, max_length=2)
+    desks: list[Int] = Field(default_factory=lambda: [0, 2], min_length=2, max_length=2)
+    pillars: list[Int] = Field(default_factory=lambda: [0, 1], min_length=2, max_length=2)
+    clear: Float = Field(0.8, ge=0.0)
+
+
 class MapSpec(_Model):
     """An occupancy map (ROS ``map_server`` YAML, or a bare ``.npy`` grid) as obstacles.
 
@@ -602,15 +636,27 @@ class MapSpec(_Model):
         Influence band outside the margin (default four cells).
     resolution, origin
         For a bare ``.npy`` grid only: metres per cell and the map-frame position ``[x, y]``
-        of its lower-left corner (default ``[0, 0]``).
+        of its lower-left corner (default ``[0, 0]``); ``origin`` also places a generated plan.
+    floor_plan
+        Instead of ``path``: a random floor plan generated from these parameters
+        (:class:`FloorPlanSpec`), so the scenario holds its map in a few numbers.
     """
 
-    path: str
+    path: str | None = None
+    floor_plan: FloorPlanSpec | None = None
     unknown: Literal["occupied", "free"] = "occupied"
     margin: Float | None = Field(None, ge=0.0)
     band: Float | None = Field(None, gt=0.0)
     resolution: Float | None = Field(None, gt=0.0)
     origin: list[Float] | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> MapSpec:
+        if (self.path is None) == (self.floor_plan is None):
+            raise ValueError("give the map as exactly one of path (a file) or floor_plan")
+        if self.floor_plan is not None and self.resolution is not None:
+            raise ValueError("map.resolution is for .npy grids; a floor plan has its own")
+        return self
 
 
 class EventSpec(_Model):

@@ -46,7 +46,7 @@ from ergocover.core.errors import ConfigurationError, ErgocoverError, OutputErro
 from ergocover.io.build import build_problem
 from ergocover.io.loading import scenario_from_dict
 from ergocover.io.sweep import RunSpec, SweepSpec, dump_sweep
-from ergocover.sim.coverage import run_metrics
+from ergocover.sim.coverage import run_metrics, shape_blocker
 from ergocover.sim.engine import simulate
 from ergocover.sim.problem import Problem
 from ergocover.sim.results import atomic_write, save_result
@@ -155,17 +155,22 @@ def run_point(
         scenario = scenario_from_dict(spec.scenario, spec.scenario.get("name", "run"))
         problem: Problem = build_problem(scenario)  # with the scenario's method
         result = simulate(problem)
+        # the coverage grid is the engine's [0, L]: shapes and map walls take their cells away
+        shift = np.zeros(problem.domain.ndim)
+        if getattr(result, "origin", None) is not None:
+            shift = np.asarray(result.origin, dtype=float)[: problem.domain.ndim]
         metrics, series = run_metrics(
             result.t,
-            result.positions,
+            result.positions - shift,
             result.phi,
             problem.domain.upper,
-            result.obstacle_centers,
+            result.obstacle_centers - shift,
             result.obstacle_radii,
             spec.sensor_radius,
             spec.phi_times,
             spec.coverage_resolution,
             agent_radius=scenario.avoidance.agent_radius,
+            blocked=shape_blocker(problem.shapes, result.shape_offsets),
         )
         summary = result.summary
         row.update(

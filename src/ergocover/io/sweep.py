@@ -114,15 +114,26 @@ class WorldObstaclesSpec(_Model):
 
 
 class WorldSpec(_Model):
-    """The random-world generator: non-overlapping circles, agent starts in free space."""
+    """The random-world generator: non-overlapping circles and agent starts in free space
+    (``kind: circles``), or floor plans (``kind: floor-plan``, the parameters of
+    :class:`~ergocover.io.schema.FloorPlanSpec` under ``plan``; each world's plan has its own
+    seed, and the agents start at random free places, drawn from ``simulation.seed``)."""
 
+    kind: Literal["circles", "floor-plan"] = "circles"
     seed: int = Field(0, ge=0)
     count: int = Field(1, ge=1, le=1_000_000, description="number of worlds")
+    plan: dict[str, Any] = Field(default_factory=dict, description="floor-plan parameters")
     obstacles: WorldObstaclesSpec = Field(default_factory=WorldObstaclesSpec)
     gap: float = Field(0.02, ge=0.0, description="between keep-out balls")
     wall_gap: float = Field(0.0, ge=0.0, description="between keep-out balls and walls")
     agent_clearance: float = Field(0.02, ge=0.0, description="of agent starts from keep-out")
     agent_spacing: float = Field(0.05, ge=0.0, description="between agent starts")
+
+    @model_validator(mode="after")
+    def _plan_for_plans(self) -> WorldSpec:
+        if self.plan and self.kind != "floor-plan":
+            raise ValueError("world.plan gives floor-plan parameters; set world.kind: floor-plan")
+        return self
 
 
 class SweepSpec(_Model):
@@ -258,7 +269,8 @@ def load_sweep(name_or_path: str | Path) -> tuple[SweepSpec, Path | None]:
     Returns
     -------
     (SweepSpec, Path or None)
-        The sweep and the folder its relative paths are relative to (``None`` for a built-in).
+        The sweep and the folder its relative paths are relative to (for a built-in, the
+        built-in sweeps' folder).
 
     Raises
     ------
@@ -272,7 +284,8 @@ def load_sweep(name_or_path: str | Path) -> tuple[SweepSpec, Path | None]:
     text = str(name_or_path)
     if text in builtin_sweep_names():
         path = builtin_sweep_dir() / f"{text}.yaml"
-        return sweep_from_dict(read_yaml(path), text), None
+        # a built-in's base is a built-in scenario, or a file beside it (sweeps/bases/)
+        return sweep_from_dict(read_yaml(path), text), builtin_sweep_dir()
     path = Path(text)
     if not path.exists():
         raise SweepError(
@@ -583,6 +596,24 @@ def expand(spec: SweepSpec, base_dir: Path | None = None, validate: bool = True)
     return out
 
 
+def _floor_plan_world(
+    data: dict[str, Any], world: WorldSpec, index: int
+) -> tuple[dict[str, Any], int]:
+    """The scenario of floor-plan world ``index``: its own plan (seeded from the sweep's world
+    seed and the index) as the map, the map's margins kept, random free starts."""
+    seed = int(np.random.default_rng([world.seed, index]).integers(2**31 - 1))
+    old = data.get("map") if isinstance(data.get("map"), dict) else {}
+    keep = {k: v for k, v in (old or {}).items() if k in ("margin", "band", "unknown")}
+    agents = dict(data.get("agents", {}))
+    if "count" not in agents or agents.get("count") is None:
+        agents["count"] = len(agents.get("positions") or []) or 1
+    agents.pop("positions", None)
+    out = {k: v for k, v in data.items() if k != "domain"}  # the plan sets the domain
+    out["map"] = {**keep, "floor_plan": {**world.plan, "seed": seed}}
+    out["agents"] = agents
+    return out, seed
+
+
 def _point(
     spec: SweepSpec,
     base: dict[str, Any],
@@ -625,7 +656,11 @@ def _point(
             if name == "agents.count":
                 data = dict(data)
                 data["agents"] = {k: v for k, v in data["agents"].items() if k != "positions"}
-    if world is not None and world_index is not None:
+    if world is not None and world_index is not None and world.kind == "floor-plan":
+        data, seed = _floor_plan_world(data, world, world_index)
+        params["world"] = world_index
+        params["world_seed"] = seed
+    elif world is not None and world_index is not None:
         agents = dict(data.get("agents", {}))
         n_agents = int(agents.get("count") or len(agents.get("positions") or []) or 1)
         lengths = list(data.get("domain", {}).get("lengths", [1.0, 1.0]))

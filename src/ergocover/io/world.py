@@ -17,10 +17,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ergocover.core.errors import ScenarioError
+from ergocover.geometry.floor_plans import floor_plan
 from ergocover.geometry.maps import DISTANCE_ERROR_CELLS, GridShape, OccupancyGrid
 from ergocover.geometry.shapes import Shape, ShapeError, ShapeObstacle, ShapeSet, make_shape
-from ergocover.io.map_files import load_map
-from ergocover.io.schema import MapSpec, ObstacleSpec, Scenario, article
+from ergocover.io.map_files import grid_from_array, load_map
+from ergocover.io.schema import FloorPlanSpec, MapSpec, ObstacleSpec, Scenario, article
 
 FloatArray = NDArray[np.float64]
 
@@ -34,6 +35,27 @@ def _load_cached(
 ) -> OccupancyGrid:
     del mtime  # part of the key only: an edited file is read again
     return load_map(path, resolution, origin)
+
+
+@lru_cache(maxsize=16)
+def _plan_cached(params: str, origin: tuple[float, ...] | None) -> OccupancyGrid:
+    spec = FloorPlanSpec.model_validate_json(params)
+    try:
+        plan = floor_plan(
+            spec.seed,
+            spec.size[0],
+            spec.size[1],
+            spec.resolution,
+            spec.wall,
+            spec.room_min,
+            (spec.door[0], spec.door[1]),
+            (spec.desks[0], spec.desks[1]),
+            (spec.pillars[0], spec.pillars[1]),
+            spec.clear,
+        )
+    except ValueError as err:
+        raise ScenarioError(f"map.floor_plan: {err}") from None
+    return grid_from_array(plan.occupied, plan.resolution, origin or (0.0, 0.0))
 
 
 def scenario_map(spec: MapSpec) -> OccupancyGrid:
@@ -54,10 +76,13 @@ def scenario_map(spec: MapSpec) -> OccupancyGrid:
     ScenarioError
         If the file cannot be read (see :func:`ergocover.io.map_files.load_map`).
     """
+    origin = None if spec.origin is None else tuple(float(v) for v in spec.origin)
+    if spec.floor_plan is not None:
+        return _plan_cached(spec.floor_plan.model_dump_json(), origin)
+    assert spec.path is not None
     p = Path(spec.path)
     if not p.exists():
         raise ScenarioError(f"map.path: the map file {p} does not exist")
-    origin = None if spec.origin is None else tuple(float(v) for v in spec.origin)
     return _load_cached(str(p), p.stat().st_mtime, spec.resolution, origin)
 
 
@@ -110,8 +135,10 @@ def map_problems(s: Scenario) -> list[str]:
             f"accurate to {DISTANCE_ERROR_CELLS:g} cells, so a smaller margin could let an "
             f"agent into an occupied cell; use margin >= {h:g}"
         )
-    if s.map.path.lower().endswith((".yaml", ".yml")) and (
-        s.map.resolution is not None or s.map.origin is not None
+    if (
+        s.map.path is not None
+        and s.map.path.lower().endswith((".yaml", ".yml"))
+        and (s.map.resolution is not None or s.map.origin is not None)
     ):
         out.append(
             "map.resolution and map.origin are for bare .npy grids; a ROS map YAML gives its own"

@@ -325,6 +325,7 @@ def run_metrics(
     phi_times: ArrayLike = (),
     resolution: int | None = None,
     agent_radius: float = 0.0,
+    blocked: Blocker | None = None,
 ) -> tuple[dict[str, Any], dict[str, FloatArray]]:
     """Every per-run figure of a study, and the curves behind them.
 
@@ -347,6 +348,9 @@ def run_metrics(
         Cells per axis of the coverage grid.
     agent_radius
         Two agents closer than twice this collide (0: only coincident agents).
+    blocked
+        Cells that static shapes and map walls take away (:func:`shape_blocker`), in the
+        frame of ``positions``.
 
     Returns
     -------
@@ -364,7 +368,7 @@ def run_metrics(
         c = np.broadcast_to(c, (tt.size, *c.shape))
     static = np.all(c == c[:1], axis=(0, 2)) if radii.size else np.zeros(0, dtype=bool)
     share, _ = coverage_curve(
-        tt, x, upper, radius, c[0][static], radii[static], resolution=resolution
+        tt, x, upper, radius, c[0][static], radii[static], resolution=resolution, blocked=blocked
     )
     out: dict[str, Any] = {
         "coverage_final": float(share[-1]),
