@@ -154,6 +154,9 @@ def test_only_the_rooms_the_agents_can_reach_are_kept() -> None:
     assert left[:9].all() and not left[11:].any()
     both = reachable(free, domain, [[0.3, 0.5], [1.7, 0.5]])
     assert both.sum() == free.sum()
+    # a start inside the wall counts for the component of its nearest free cell (one side)
+    inside = reachable(free, domain, [[0.93, 0.5]])
+    assert inside[:9].all() and not inside[11:].any()
     basis = FreeSpaceBasis.build(domain, free, modes=5, seeds=[[0.3, 0.5]])
     assert basis.free_area == pytest.approx(0.9 * 1.0)
     assert basis.eigenvalues[1] > 1e-6  # one component, one constant mode

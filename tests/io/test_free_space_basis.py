@@ -80,8 +80,8 @@ def test_a_run_with_the_free_space_basis_keeps_its_walls(tmp_path: Path) -> None
     assert problem.shapes is not None
     d, _ = problem.shapes.distance_normal(res.positions.reshape(-1, 2))
     assert (d - problem.shapes.margins[None]).min() >= -1e-9
-    assert np.all(np.diff(res.phi[1:]) < 1.0)  # finite, recorded
-    assert res.summary.phi_final < res.phi[1]
+    assert np.all(np.isfinite(res.phi[1:]))
+    assert res.summary.phi_final < res.phi[1]  # the deficit of the first record is covered
 
 
 def test_the_eigenpairs_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path: Path) -> None:

@@ -114,6 +114,7 @@ def reachable(free: BoolArray, domain: Domain, seeds: ArrayLike | None) -> BoolA
     if count <= 1:
         return free.copy()
     keep: set[int] = set()
+    near: IntArray | None = None
     if seeds is not None:
         pts = np.atleast_2d(np.asarray(seeds, dtype=float))
         h = domain.upper / np.asarray(free.shape)
@@ -123,8 +124,8 @@ def reachable(free: BoolArray, domain: Domain, seeds: ArrayLike | None) -> BoolA
             if lab:
                 keep.add(lab)
             else:  # a start in a blocked cell: the component of its nearest free cell
-                near = _nearest_free(free)[(slice(None), *row)]
-                keep.add(int(labels[tuple(near)]))
+                near = _nearest_free(free) if near is None else near
+                keep.add(int(labels[tuple(near[(slice(None), *row)])]))
     if not keep:
         sizes = np.bincount(labels.ravel())[1:]
         keep.add(int(np.argmax(sizes)) + 1)

@@ -143,6 +143,9 @@ def _save(path: Path, basis: FreeSpaceBasis) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    except OSError:  # a read-only home: the basis is rebuilt next time
+        return
+    try:
         with os.fdopen(fd, "wb") as out:
             np.savez(
                 out,
@@ -152,5 +155,5 @@ def _save(path: Path, basis: FreeSpaceBasis) -> None:
                 vectors=basis.vectors,
             )
         os.replace(tmp, path)
-    except OSError:  # a read-only home: the basis is rebuilt next time
-        return
+    except OSError:  # a full disk: no cache, and no half-written file left behind
+        Path(tmp).unlink(missing_ok=True)

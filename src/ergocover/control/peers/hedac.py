@@ -532,13 +532,13 @@ class _FreeGrid:
         self.cell = float(np.prod(basis.h))
         self.points = basis.cell_centres()
         self.wsq = np.asarray(basis.eigenvalues)
-        self._synth = basis.vectors / np.sqrt(self.cell)  # f_k at the free cells
-        self._anal = np.ascontiguousarray(self._synth.T * self.cell)
+        self._vectors = basis.vectors  # f_k at the free cells is vectors / sqrt(cell): no copy
+        self._root = float(np.sqrt(self.cell))
 
     def to_grid(self, coeffs: FloatArray) -> FloatArray:
         """``sum_k c_k f_k`` at the free cells ``(F,)``."""
-        return np.asarray(self._synth @ coeffs.reshape(-1))
+        return np.asarray(self._vectors @ coeffs.reshape(-1) / self._root)
 
     def to_coefficients(self, values: FloatArray) -> FloatArray:
         """``int_F v f_k``, ``(K,)``, from values at the free cells (the midpoint rule)."""
-        return np.asarray(self._anal @ values.reshape(-1))
+        return np.asarray(values.reshape(-1) @ self._vectors * self._root)
