@@ -42,6 +42,7 @@ _EXPORTS: dict[str, str] = {
     # core
     "Domain": "ergocover.core.domain",
     "FourierBasis": "ergocover.core.basis",
+    "FreeSpaceBasis": "ergocover.core.free_space",
     "ErgodicMetric": "ergocover.core.metric",
     "Uniform": "ergocover.core.densities",
     "Boxes": "ergocover.core.densities",
@@ -99,6 +100,7 @@ __all__ = [
     "ErgodicMetric",
     "FirstOrderController",
     "FourierBasis",
+    "FreeSpaceBasis",
     "GaussianMixture",
     "GridDensity",
     "LargeRunWarning",
@@ -172,6 +174,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
         UnsafeStateError,
         UnsafeStateWarning,
     )
+    from ergocover.core.free_space import FreeSpaceBasis
     from ergocover.core.metric import ErgodicMetric
     from ergocover.geometry.masking import masked_mu
     from ergocover.geometry.obstacles import CircularObstacle, ObstacleSet

@@ -725,5 +725,9 @@ def test_the_floor_plan_command_writes_a_map(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "maps" / "p.yaml").is_file() and (tmp_path / "maps" / "p.pgm").is_file()
     assert "rooms" in r.stdout
+    again = run_cli("floor-plan", "3", "--out", "maps/p.yaml", cwd=tmp_path)
+    assert again.returncode == 2 and "use --force" in again.stderr
+    forced = run_cli("floor-plan", "4", "--out", "maps/p.yaml", "--force", cwd=tmp_path)
+    assert forced.returncode == 0, forced.stderr
     bad = run_cli("floor-plan", "3", "--door", "2", "1", cwd=tmp_path)
     assert bad.returncode == 2 and "lo <= hi" in bad.stderr and "Traceback" not in bad.stderr

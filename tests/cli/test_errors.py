@@ -330,6 +330,33 @@ CASES: list[tuple[str, Any, str]] = [
         "'radius' does not apply to a polygon",
     ),
     ("missing map file", patched(map={"path": "nowhere.yaml"}), "the map file"),
+    ("unknown basis kind", patched(basis={"kind": "spectral"}), "'cosine' or 'free-space'"),
+    ("a cell for the cosine basis", patched(basis={"cell": 0.1}), "remove it or set kind"),
+    (
+        "more eigenfunctions than free cells",
+        patched(basis={"kind": "free-space", "modes": 400, "cell": 0.05}),
+        "a free-space basis of 400 modes needs more than 400 free cells",
+    ),
+    (
+        "a free-space grid too fine",
+        patched(basis={"kind": "free-space", "modes": 10, "cell": 0.0005}),
+        "above the cap",
+    ),
+    (
+        "a map file and a floor plan",
+        patched(map={"path": "office.yaml", "floor_plan": {"seed": 1}}),
+        "exactly one of path (a file) or floor_plan",
+    ),
+    (
+        "floor-plan doors wider than rooms",
+        patched(map={"floor_plan": {"seed": 1, "door": [1.0, 3.5]}}, obstacles=[]),
+        "map.floor_plan: floor plan: a door of 3.5 does not fit a room of 3",
+    ),
+    (
+        "floor-plan doors the margin closes",
+        patched(map={"floor_plan": {"seed": 1, "door": [0.05, 0.1]}}, obstacles=[]),
+        "closes them",
+    ),
     (
         # found by a trial: a sphere in 2-D was run as a circle
         "a sphere in 2-D",

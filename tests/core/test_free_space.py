@@ -179,6 +179,10 @@ def test_workspace_is_the_basis_step() -> None:
 def test_bad_arguments_are_refused() -> None:
     with pytest.raises(ValueError, match="more than 500 free cells"):
         FreeSpaceBasis.build(Domain((1.0, 1.0)), np.ones((10, 10), dtype=bool), modes=500)
+    with pytest.raises(ValueError, match="rank 3 for a 2-D domain"):
+        FreeSpaceBasis.build(Domain((1.0, 1.0)), np.ones((4, 4, 4), dtype=bool), modes=3)
+    with pytest.raises(ValueError, match="modes >= 2"):
+        FreeSpaceBasis.build(Domain((1.0, 1.0)), np.ones((10, 10), dtype=bool), modes=1)
     basis = _BASIS
     with pytest.raises(ValueError, match="eigenvectors of shape"):
         FreeSpaceBasis(basis.domain, basis.free, basis.eigenvalues, basis.vectors[:, :3])

@@ -104,6 +104,8 @@ def test_the_eigenpairs_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path: Path
     other[0, 0] = False  # another plan: another key
     free_space_basis(domain, other, 6, [[0.2, 0.2]], cache)
     assert len(list(cache.glob("*.npz"))) == 2
+    with pytest.raises(ValueError, match=r"needs about .* MB"):
+        free_space_basis(domain, np.ones((3000, 3000), dtype=bool), 10, None, cache)
     # an unwritable cache only costs the cache
     blocked = tmp_path / "file"
     blocked.write_text("x")

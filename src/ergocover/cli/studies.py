@@ -288,6 +288,7 @@ def floor_plan_command(
     resolution: Annotated[float, typer.Option(help="Cell size (metres).")] = 0.05,
     room_min: Annotated[float, typer.Option(help="Smallest side of a room.")] = 3.0,
     door: Annotated[tuple[float, float], typer.Option(help="Door widths, lo hi.")] = (1.0, 1.4),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing map.")] = False,
 ) -> None:
     """Write a random floor plan as a ROS map_server map (YAML + PGM).\f
 
@@ -309,6 +310,8 @@ def floor_plan_command(
         Smallest room side.
     door
         Door widths ``lo hi``.
+    force
+        Overwrite the YAML and its image if they exist.
     """
     from ergocover.geometry.floor_plans import floor_plan
     from ergocover.io.map_files import write_map
@@ -321,6 +324,9 @@ def floor_plan_command(
         _fail(str(err))
     if out.suffix.lower() not in (".yaml", ".yml"):
         _fail(f"floor-plan: --out must be a .yaml file, got {out}")
+    existing = [p for p in (out, out.with_suffix(".pgm")) if p.exists()]
+    if existing and not force:
+        _fail(f"floor-plan: {existing[0]} exists; use --force to overwrite it")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         write_map(out, plan.occupied, plan.resolution)

@@ -74,8 +74,8 @@ FloatArray = NDArray[np.float64]
 # Step kernels of FirstOrderController.
 #: Why the compiled kernel refuses a free-space basis.
 FREE_SPACE_KERNEL = (
-    "the 'numba' step kernel knows the cosine basis of the box only; use the 'numpy' kernel "
-    "(simulation.engine: numpy) with basis.kind: free-space"
+    "the 'numba' step kernel knows the cosine basis of the box only; with a free-space basis "
+    "use kernel='numpy' (in a scenario: simulation.engine: numpy, or auto)"
 )
 KERNELS = ("numpy", "numba")
 # Up to this many agents the inter-agent pairs are found densely (N x N); above, by a cell grid.

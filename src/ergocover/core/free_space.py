@@ -251,7 +251,9 @@ class PointTables:
 class FreeSpaceBasis:
     """The Neumann eigenfunctions of the free space as a spectral basis (see the module).
 
-    Build one with :meth:`build` (or from cached eigenpairs, with the constructor).
+    Build one with :meth:`build` (or from cached eigenpairs, with the constructor). The basis
+    shapes the law only: it keeps no agent out of a wall. Give the controller the same walls and
+    obstacles (``obstacles=``, ``shapes=``, or a scenario's ``map``), as for the cosine basis.
 
     Parameters
     ----------
@@ -339,7 +341,12 @@ class FreeSpaceBasis:
         FreeSpaceBasis
             The basis.
         """
-        mask = reachable(np.asarray(free, dtype=bool), domain, seeds)
+        grid = np.asarray(free, dtype=bool)
+        if grid.ndim != domain.ndim:
+            raise ValueError(f"free cells of rank {grid.ndim} for a {domain.ndim}-D domain")
+        if int(modes) != modes or modes < 2:
+            raise ValueError(f"a free-space basis needs an integer modes >= 2, got {modes}")
+        mask = reachable(grid, domain, seeds)
         h = domain.upper / np.asarray(mask.shape, dtype=float)
         vals, vecs = eigenpairs(mask, h, int(modes))
         return cls(domain, mask, vals, vecs)

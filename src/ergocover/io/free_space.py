@@ -26,8 +26,10 @@ from ergocover.geometry.shapes import ShapeSet
 
 FloatArray = NDArray[np.float64]
 
-#: Largest free-space grid (cells), as ``target.resolution``'s cap.
-MAX_CELLS = 4_000_000
+#: Largest free-space grid (cells): beyond it the eigen-solve takes minutes and gigabytes.
+MAX_CELLS = 500_000
+#: Largest ``cells x modes`` (the interpolation table is 8 bytes per entry: 200 MB).
+MAX_TABLE = 25_000_000
 
 
 def cache_dir() -> Path:
@@ -74,7 +76,7 @@ def free_cells(
     if int(np.prod(shape)) > MAX_CELLS:
         raise ValueError(
             f"a free-space grid of {shape} cells (cell {cell:g}) is above the cap of "
-            f"{MAX_CELLS}; use a larger basis.cell"
+            f"{MAX_CELLS} cells; use a larger basis.cell"
         )
     pts = cell_centres(domain, shape)
     free = np.ones(pts.shape[0], dtype=bool)
@@ -109,6 +111,13 @@ def free_space_basis(
     FreeSpaceBasis
         The basis, loaded or built.
     """
+    cells = int(np.prod(free.shape))
+    if cells * modes > MAX_TABLE:
+        raise ValueError(
+            f"a free-space basis of {modes} modes on {cells} cells needs about "
+            f"{cells * modes * 8 / 1e6:.0f} MB (cap {MAX_TABLE * 8 / 1e6:.0f} MB); use a "
+            "larger basis.cell or fewer basis.modes"
+        )
     folder = cache_dir() if cache is None else cache
     key = FreeSpaceBasis.key(domain, free, modes, seeds)
     path = folder / f"{key}.npz"

@@ -317,7 +317,10 @@ class BasisSpec(_Model):
         if self.kind == "cosine" and self.modes > 512:
             raise ValueError(f"modes per axis of the cosine basis must be <= 512, got {self.modes}")
         if self.kind == "cosine" and self.cell is not None:
-            raise ValueError("basis.cell is the free-space basis's grid; kind is cosine")
+            raise ValueError(
+                "basis.cell is the free-space basis's grid, but kind is cosine; remove it or "
+                "set kind: free-space"
+            )
         return self
 
     def cell_size(self, lengths: Sequence[float]) -> float:

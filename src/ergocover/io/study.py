@@ -173,10 +173,17 @@ def run_point(
             blocked=shape_blocker(problem.shapes, result.shape_offsets),
         )
         summary = result.summary
+        engine_clear = summary.min_clearance
+        if problem.shapes is not None and engine_clear is not None:
+            # the engine's clearance covers shapes and map walls too
+            metrics["min_obstacle_clearance"] = min(
+                float(metrics["min_obstacle_clearance"]), float(engine_clear)
+            )
         row.update(
             {
                 "status": "ok",
                 "error": "",
+                "basis_kind": scenario.basis.kind,
                 "n_agents": int(summary.n_agents),
                 "n_obstacles": int(summary.n_obstacles),
                 "u_max": float(summary.control_bound),

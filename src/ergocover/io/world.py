@@ -129,6 +129,13 @@ def map_problems(s: Scenario) -> list[str]:
     grid = scenario_map(s.map)
     margin, _ = map_margin_band(s.map, grid)
     h = grid.resolution
+    plan = s.map.floor_plan
+    if plan is not None and plan.door[0] <= 2.0 * margin + h:
+        out.append(
+            f"map.floor_plan.door: doors of {plan.door[0]:g} are no wider than twice the map's "
+            f"margin ({margin:g}) and a cell, which closes them: no agent could pass; use "
+            f"doors wider than {2.0 * margin + h:g}"
+        )
     if margin < h:
         out.append(
             f"map.margin = {margin:g} is below one cell ({h:g}): the map's signed distance is "

@@ -158,7 +158,9 @@ def _engines(rows: Sequence[dict[str, Any]]) -> list[str]:
 
 def _methods(rows: Sequence[dict[str, Any]]) -> list[str]:
     present = {str(r.get("method")) for r in rows}
-    return [m for m in METHOD_ORDER if m in present] + sorted(present - set(METHOD_ORDER))
+    # in METHOD_ORDER, each method's bases together ("ergodic (cosine)", "ergodic (free-space)")
+    rank = {m: i for i, m in enumerate(METHOD_ORDER)}
+    return sorted(present, key=lambda m: (rank.get(m.split(" (")[0], len(rank)), m))
 
 
 def _curve_bands(
@@ -320,7 +322,7 @@ def _engine_note(rows: Sequence[dict[str, Any]], names: list[str]) -> str:
 
 def _peer_note(names: list[str]) -> str:
     """The peers move behind our safety layer: their safety figures are the layer's."""
-    peers = [m for m in names if m != "ergodic"]
+    peers = [m for m in names if m.split(" (")[0] != "ergodic"]
     if not peers:
         return ""
     return (
@@ -331,6 +333,18 @@ def _peer_note(names: list[str]) -> str:
         "Their collision rates and clearances are those of the layer, not of the methods as "
         "published; their coverage and phi are those of the filtered motion.</p>"
     )
+
+
+def _by_basis(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows whose sweep varied the basis, named ``method (basis)``: the bases are compared,
+    not pooled (their phi are not even the same metric)."""
+    kinds = {str(r.get("basis_kind")) for r in rows if r.get("basis_kind")}
+    if len(kinds) < 2:
+        return rows
+    return [
+        {**r, "method": f"{r['method']} ({r['basis_kind']})"} if r.get("basis_kind") else r
+        for r in rows
+    ]
 
 
 def _sweep_name(out: Path) -> str:
@@ -365,6 +379,7 @@ def build_report(out: Path, title: str | None = None) -> str:
     """
     out = Path(out)
     rows, curve_rows = read_sweep(out)
+    rows = _by_basis(rows)
     curves = {c["run_id"]: c for c in curve_rows}
     names = _methods(rows)
     summary = method_summary(rows)

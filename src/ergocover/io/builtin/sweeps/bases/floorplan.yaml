@@ -12,7 +12,7 @@ target: {resolution: 200}
 agents: {dynamics: first-order, count: 6, u_max: 1.0}
 avoidance:
   agent_radius: 0.1
-  agent_margin: 0.05
+  agent_margin: 0.12  # keep-out 0.22 >= two radii: the study counts contact below 0.2
   agent_band: 0.25
 sensor: {radius: 0.5}
 simulation:
