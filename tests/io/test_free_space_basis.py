@@ -82,6 +82,12 @@ def test_a_run_with_the_free_space_basis_keeps_its_walls(tmp_path: Path) -> None
     assert (d - problem.shapes.margins[None]).min() >= -1e-9
     assert np.all(np.isfinite(res.phi[1:]))
     assert res.summary.phi_final < res.phi[1]  # the deficit of the first record is covered
+    # phi is another metric in this basis: the summary and the figure say which
+    assert res.summary["basis"] == "free-space" and res.summary["basis_modes"] == 40
+    from ergocover.viz.figures import plot_metric
+
+    artists = plot_metric(res, pyplot=False)
+    assert artists.ax.get_ylabel().endswith("free-space basis")
 
 
 def test_the_eigenpairs_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path: Path) -> None:

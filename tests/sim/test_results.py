@@ -76,6 +76,8 @@ FIRST_ORDER_KEYS = [
     "ergocover_version",
     "complete",
     "dynamics",
+    "basis",
+    "basis_modes",
     "n_agents",
     "n_agents_total",
     "n_obstacles",

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from ergocover._version import __version__
 from ergocover.core.errors import OutputError
+from ergocover.core.free_space import FreeSpaceBasis
 from ergocover.sim._state import EngineState
 from ergocover.sim.problem import Problem
 from ergocover.sim.records import MERGE_BYTES, MemoryStore, NpyStore
@@ -436,5 +437,8 @@ class Saving(EngineState):
         }
         if self.second:
             out["max_speed"] = self.max_speed
+        # phi is measured in this basis: the box's cosines or the free space's eigenfunctions
+        out["basis"] = "free-space" if isinstance(p.basis, FreeSpaceBasis) else "cosine"
+        out["basis_modes"] = int(p.basis.size)
         out.update(ctrl.summary_figures())
         return Summary.from_dict(out)

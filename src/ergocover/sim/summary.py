@@ -52,6 +52,10 @@ class Summary:
         Whether the run reached its duration (``False`` for a stopped, partial run).
     dynamics
         ``"first-order"`` or ``"second-order"``.
+    basis, basis_modes
+        The basis phi is measured in, ``"cosine"`` (the box's) or ``"free-space"``, and its
+        number of functions (a ``summary.json`` written before the free-space basis existed
+        reads as ``"cosine"`` and 0).
     n_agents, n_agents_total
         Agents at the start, and including those that join later.
     n_obstacles, moving_obstacles
@@ -107,6 +111,8 @@ class Summary:
     ergocover_version: str = ""
     complete: bool = True
     dynamics: str = ""
+    basis: str = "cosine"
+    basis_modes: int = 0
     n_agents: int = 0
     n_agents_total: int = 0
     n_obstacles: int = 0
@@ -243,6 +249,7 @@ class Summary:
 
 
 _INT_KEYS = {
+    "basis_modes",
     "n_agents",
     "n_agents_total",
     "n_obstacles",

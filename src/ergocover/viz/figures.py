@@ -603,7 +603,10 @@ def plot_metric(result: Result, ax: Any = None, *, pyplot: bool = True) -> Metri
             )
         )
     ax.set_xlabel("t (s)")
-    ax.set_ylabel(r"$\phi(t)$")
+    summary = getattr(result, "summary", None)
+    basis = summary.get("basis") if summary is not None else None
+    # phi of the free-space basis is another metric than the cosines': say which
+    ax.set_ylabel(r"$\phi(t)$" + (", free-space basis" if basis == "free-space" else ""))
     text, look = style.heading(result, "ergodic metric")
     heading = ax.set_title(text, fontsize=10, **look)
     ax.grid(True, which="both", alpha=0.3)
