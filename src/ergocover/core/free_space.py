@@ -15,10 +15,10 @@ which is what the cosines are for an empty box (``lambda_k = |omega_k|^2``). Wit
 sides, equal to the cosine basis's eq. 3 on a square box (there ``lambda_k L^2 / pi^2 =
 |k|^2``). ``docs/method.md`` derives what carries over.
 
-Discretisation: ``F`` is a set of grid cells (a mask, cell centres outside every obstacle, as
-the coverage grid takes them); the Laplacian is the 5-point (7-point in 3-D) finite difference
-on the free cells, where a missing neighbour (a wall, an obstacle, the box) contributes no
-flux, which is the Neumann condition. Its smallest eigenpairs come from
+Discretisation: ``F`` is a set of grid cells (a mask; a scenario's are the cells outside every
+keep-out, :func:`ergocover.io.free_space.free_cells`); the Laplacian is the 5-point (7-point
+in 3-D) finite difference on the free cells, where a missing neighbour (a wall, an obstacle,
+the box) contributes no flux, which is the Neumann condition. Its smallest eigenpairs come from
 ``scipy.sparse.linalg.eigsh`` in shift-invert mode. Values between cell centres are bilinear
 (trilinear) interpolations, with every blocked cell holding the value of its nearest free cell
 (a reflection, so the normal derivative at a wall is about zero); the gradient is that of the
