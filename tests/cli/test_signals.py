@@ -324,3 +324,16 @@ def test_a_signal_that_an_import_turned_into_an_import_error(
     )
     assert (r.returncode, r.stderr, r.stdout) == (130, f"error: {message}\n", "")
     assert not (tmp_path / "out").exists()
+
+
+def test_an_interrupted_animation_leaves_no_temporary_file(tmp_path: Path) -> None:
+    # a signal can land between the temporary file's creation and its writer's cleanup
+    from ergocover.cli import _drop_temporaries
+
+    for name in (".animation.gif.ab12.tmp", ".animation.mp4.x9.tmp", "animation.gif", "x.tmp"):
+        (tmp_path / name).write_text("")
+    _drop_temporaries(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["animation.gif", "x.tmp"]
+    (tmp_path / ".movie.mp4.q.tmp").write_text("")
+    _drop_temporaries(tmp_path / "movie.mp4")
+    assert not (tmp_path / ".movie.mp4.q.tmp").exists()

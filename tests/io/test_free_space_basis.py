@@ -112,6 +112,17 @@ def test_the_eigenpairs_are_cached_and_a_damaged_cache_is_rebuilt(tmp_path: Path
     assert len(list(cache.glob("*.npz"))) == 2
     with pytest.raises(ValueError, match=r"needs about .* MB"):
         free_space_basis(domain, np.ones((3000, 3000), dtype=bool), 10, None, cache)
+    # a solve the cache lacks is announced before it runs (the command line prints the line)
+    import ergocover.io.free_space as fs
+
+    heard: list[str] = []
+    fs.on_build = heard.append
+    try:
+        free_space_basis(domain, free, 7, [[0.2, 0.2]], cache)  # not cached: announced
+        free_space_basis(domain, free, 7, [[0.2, 0.2]], cache)  # cached: silent
+    finally:
+        fs.on_build = None
+    assert len(heard) == 1 and "7 eigenfunctions of 188 free cells" in heard[0]
     # an unwritable cache only costs the cache
     blocked = tmp_path / "file"
     blocked.write_text("x")

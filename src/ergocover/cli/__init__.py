@@ -193,11 +193,17 @@ def _open_new(
 ) -> tuple[Any, Any, Path, list[warnings.WarningMessage]]:
     """A new run: the problem checked (memory, disk), compiled for, and its folder made."""
     from ergocover.api import prepare
+    from ergocover.io import free_space
     from ergocover.sim.engine import Simulation
     from ergocover.sim.records import RECORDS
     from ergocover.sim.results import prepare_output_dir
 
-    problem = _guard(lambda: prepare(scenario or "paper-fig3", overrides, seed))
+    if not quiet:  # a free-space basis's first eigen-solve takes seconds: say so before it
+        free_space.on_build = lambda line: typer.echo(line, err=True)
+    try:
+        problem = _guard(lambda: prepare(scenario or "paper-fig3", overrides, seed))
+    finally:
+        free_space.on_build = None
     _check_memory(problem)
     folder = out if out is not None else Path("out") / Path(problem.scenario.name).stem
     _check_disk(problem, folder)
@@ -640,9 +646,13 @@ def animate(
     def render() -> Any:
         try:
             return animate_folder(folder, out, fps=fps, duration=duration, trail=trail, fmt=format_)
-        except Exception:
-            _signals.reraise_if_interrupted(message)  # a signal the drawing code turned into
-            raise  # another exception: still an interruption
+        except BaseException as err:
+            # a signal between creating the temporary file and entering its writer's cleanup
+            # would leave it behind: "nothing written" means none
+            _drop_temporaries(target)
+            if isinstance(err, Exception):
+                _signals.reraise_if_interrupted(message)  # a signal the drawing code turned
+            raise  # into another exception: still an interruption
 
     try:
         info = _guard(render)
@@ -655,6 +665,20 @@ def animate(
 
 
 from ergocover.cli import studies as _studies  # noqa: E402, F401  (sweep, report, view)
+
+
+def _drop_temporaries(target: Path) -> None:
+    """Remove the temporary files of an unfinished animation at ``target`` (a folder, or the
+    file asked for): ``.<name>.<random>.tmp``, as :func:`~ergocover.sim.results.atomic_write`
+    names them."""
+    folder, names = (
+        (target, ("animation.mp4", "animation.gif"))
+        if target.is_dir()
+        else (target.parent, (target.name,))
+    )
+    for name in names:
+        for tmp in folder.glob(f".{name}.*.tmp"):
+            tmp.unlink(missing_ok=True)
 
 
 def main() -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,10 @@ from ergocover.geometry.obstacles import ObstacleSet
 from ergocover.geometry.shapes import ShapeSet
 
 FloatArray = NDArray[np.float64]
+
+#: Called with one line before an eigen-solve that the cache does not hold (the command line
+#: prints it: the solve takes seconds to minutes); ``None``: silent (the API, sweep workers).
+on_build: Callable[[str], None] | None = None
 
 #: Largest free-space grid (cells): beyond it the eigen-solve takes minutes and gigabytes.
 MAX_CELLS = 500_000
@@ -124,6 +129,11 @@ def free_space_basis(
     loaded = _load(path, domain, modes)
     if loaded is not None:
         return loaded
+    if on_build is not None:
+        on_build(
+            f"note: computing the free-space basis, {modes} eigenfunctions of {int(free.sum())} "
+            f"free cells (once; cached in {folder})"
+        )
     basis = FreeSpaceBasis.build(domain, free, modes, seeds)
     _save(path, basis)
     return basis
